@@ -1,0 +1,219 @@
+"""Database plumbing: the declarative `Base`, the `UTCDateTime` type, engines, sessions, migrations.
+
+Nothing is built at import time. The FastAPI lifespan (and each CLI command) calls
+`create_engine(url)` and `create_sessionmaker(engine)` and disposes the engine when done.
+Two back-ends are supported with the same schema: SQLite through aiosqlite (a single-node
+deployment, the default) and PostgreSQL through asyncpg. The schema is owned by Alembic
+(`migrations/`); `upgrade_database(url)` brings any database to the head revision.
+"""
+
+from __future__ import annotations
+
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+from alembic import command
+from alembic.config import Config
+from alembic.runtime.migration import MigrationContext
+from alembic.script import ScriptDirectory
+from sqlalchemy import JSON, Connection, DateTime, Dialect, MetaData, event
+from sqlalchemy.engine import make_url
+from sqlalchemy.ext.asyncio import (
+    AsyncEngine,
+    AsyncSession,
+    async_sessionmaker,
+    create_async_engine,
+)
+from sqlalchemy.orm import DeclarativeBase
+from sqlalchemy.pool import ConnectionPoolEntry, StaticPool
+from sqlalchemy.types import TypeDecorator
+
+__all__ = [
+    "NAMING_CONVENTION",
+    "Base",
+    "UTCDateTime",
+    "alembic_config",
+    "create_engine",
+    "create_sessionmaker",
+    "current_revision",
+    "downgrade_database",
+    "head_revision",
+    "upgrade_database",
+    "utcnow",
+]
+
+# Constraint names are part of the schema: a convention makes them predictable, so that a
+# later migration can drop or alter them by name on every back-end (SQLite batch mode needs it).
+NAMING_CONVENTION: dict[str, str] = {
+    "ix": "ix_%(table_name)s_%(column_0_N_name)s",
+    "uq": "uq_%(table_name)s_%(column_0_N_name)s",
+    "ck": "ck_%(table_name)s_%(constraint_name)s",
+    "fk": "fk_%(table_name)s_%(column_0_name)s_%(referred_table_name)s",
+    "pk": "pk_%(table_name)s",
+}
+
+
+def utcnow() -> datetime:
+    """The current time, timezone-aware UTC: the only clock the models use."""
+    return datetime.now(UTC)
+
+
+class UTCDateTime(TypeDecorator[datetime]):
+    """A timestamp that is always timezone-aware UTC in Python.
+
+    PostgreSQL stores it as ``timestamp with time zone``; SQLite has no time zones, so it stores
+    naive UTC. Values read back are aware UTC on both. Naive datetimes are refused on the way in:
+    guessing their zone is how off-by-hours bugs are born.
+    """
+
+    impl = DateTime(timezone=True)
+    cache_ok = True
+
+    def load_dialect_impl(self, dialect: Dialect) -> Any:
+        timezone = dialect.name == "postgresql"
+        return dialect.type_descriptor(DateTime(timezone=timezone))
+
+    def process_bind_param(self, value: datetime | None, dialect: Dialect) -> datetime | None:
+        if value is None:
+            return None
+        if value.tzinfo is None or value.utcoffset() is None:
+            raise ValueError(f"naive datetime {value.isoformat()} given: use an aware UTC time")
+        value = value.astimezone(UTC)
+        if dialect.name != "postgresql":
+            value = value.replace(tzinfo=None)
+        return value
+
+    def process_result_value(self, value: datetime | None, dialect: Dialect) -> datetime | None:
+        if value is None:
+            return None
+        if value.tzinfo is None:
+            return value.replace(tzinfo=UTC)
+        return value.astimezone(UTC)
+
+
+class Base(DeclarativeBase):
+    """The one declarative base of the broker; `broker.models` imports every table onto it."""
+
+    metadata = MetaData(naming_convention=NAMING_CONVENTION)
+    type_annotation_map = {  # noqa: RUF012  (SQLAlchemy reads this class attribute)
+        datetime: UTCDateTime(),
+        dict[str, Any]: JSON(),
+    }
+
+
+# --- engines and sessions -------------------------------------------------------------------
+
+
+def _configure_sqlite(engine: AsyncEngine) -> None:
+    """Foreign keys on, WAL journal, and real transactions (BEGIN emitted by SQLAlchemy).
+
+    The sqlite3 driver's legacy transaction control does not BEGIN before SELECT or SAVEPOINT,
+    which breaks SAVEPOINTs (nested transactions, the rolled-back test transaction) and
+    repeatable reads; the documented fix is to disable it and emit BEGIN ourselves.
+    """
+
+    @event.listens_for(engine.sync_engine, "connect")
+    def _on_connect(dbapi_connection: Any, _record: ConnectionPoolEntry) -> None:
+        dbapi_connection.isolation_level = None
+        cursor = dbapi_connection.cursor()
+        try:
+            cursor.execute("PRAGMA foreign_keys=ON")
+            cursor.execute("PRAGMA journal_mode=WAL")
+            cursor.execute("PRAGMA busy_timeout=5000")
+        finally:
+            cursor.close()
+
+    @event.listens_for(engine.sync_engine, "begin")
+    def _on_begin(connection: Connection) -> None:
+        connection.exec_driver_sql("BEGIN")
+
+
+def create_engine(url: str, *, echo: bool = False) -> AsyncEngine:
+    """An async engine for ``sqlite+aiosqlite:///path`` or ``postgresql+asyncpg://...``.
+
+    For a SQLite file the parent folder is created. ``sqlite+aiosqlite://`` (in memory) uses
+    one shared connection, so every session sees the same database.
+    """
+    parsed = make_url(url)
+    if parsed.get_backend_name() == "sqlite":
+        database = parsed.database or ""
+        in_memory = database in ("", ":memory:") or database.startswith("file::memory:")
+        if in_memory:
+            engine = create_async_engine(url, echo=echo, poolclass=StaticPool)
+        else:
+            Path(database).expanduser().parent.mkdir(parents=True, exist_ok=True)
+            engine = create_async_engine(url, echo=echo)
+        _configure_sqlite(engine)
+        return engine
+    return create_async_engine(url, echo=echo, pool_pre_ping=True)
+
+
+def create_sessionmaker(engine: AsyncEngine) -> async_sessionmaker[AsyncSession]:
+    """Sessions that keep their objects usable after commit (``expire_on_commit=False``)."""
+    return async_sessionmaker(engine, expire_on_commit=False)
+
+
+# --- migrations ------------------------------------------------------------------------------
+
+
+def alembic_config(url: str | None = None) -> Config:
+    """An Alembic `Config` built in code: no alembic.ini, works from any cwd and when installed.
+
+    The database URL travels in ``config.attributes["database_url"]`` (not the ini options,
+    whose ``%`` interpolation would mangle passwords, and not the environment). To write a new
+    revision: ``alembic.command.revision(alembic_config(url), message=..., autogenerate=True)``.
+    """
+    import migrations  # the package next to broker/, installed with it
+
+    config = Config()
+    config.set_main_option("script_location", str(Path(migrations.__file__).parent))
+    if url is not None:
+        config.attributes["database_url"] = url
+    return config
+
+
+def head_revision() -> str | None:
+    """The newest revision of `migrations/versions`."""
+    return ScriptDirectory.from_config(alembic_config()).get_current_head()
+
+
+async def upgrade_database(url: str) -> None:
+    """Bring the database at `url` to the head revision (idempotent)."""
+    await _on_connection(url, lambda connection, config: command.upgrade(config, "head"))
+
+
+async def downgrade_database(url: str, revision: str = "base") -> None:
+    """Step the database at `url` back to `revision` (``base``: drop every table)."""
+    await _on_connection(url, lambda connection, config: command.downgrade(config, revision))
+
+
+async def current_revision(url: str) -> str | None:
+    """The revision the database is at, None for a database never migrated."""
+
+    def read(connection: Connection, _config: Config) -> str | None:
+        return MigrationContext.configure(connection).get_current_revision()
+
+    return await _on_connection(url, read)
+
+
+async def _on_connection(url: str, fn: Any) -> Any:
+    """Run the sync Alembic `fn(connection, config)` on one connection of a fresh engine.
+
+    This is Alembic's connection-sharing recipe for asyncio: env.py finds the connection in
+    ``config.attributes["connection"]`` and runs on it instead of making its own engine.
+    """
+    engine = create_engine(url)
+    try:
+        async with engine.connect() as connection:
+
+            def run(sync_connection: Connection) -> Any:
+                config = alembic_config(url)
+                config.attributes["connection"] = sync_connection
+                return fn(sync_connection, config)
+
+            result = await connection.run_sync(run)
+            await connection.commit()
+            return result
+    finally:
+        await engine.dispose()

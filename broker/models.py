@@ -1,0 +1,24 @@
+"""The model registry: importing this module puts every table on `Base.metadata`.
+
+Alembic (``migrations/env.py``) and the tests import it; application code imports the
+per-domain modules it needs directly.
+"""
+
+from __future__ import annotations
+
+from broker.audit.models import AuditRow
+from broker.auth.models import CredentialRow
+from broker.db import Base
+from broker.elevators.models import ElevatorRow
+from broker.rides.models import RideRow, RideTransitionRow
+from broker.robots.models import RobotRow
+
+__all__ = [
+    "AuditRow",
+    "Base",
+    "CredentialRow",
+    "ElevatorRow",
+    "RideRow",
+    "RideTransitionRow",
+    "RobotRow",
+]
