@@ -166,8 +166,10 @@ def alembic_config(url: str | None = None) -> Config:
     """
     import migrations  # the package next to broker/, installed with it
 
+    # __path__, not __file__: an editable install may map the folder as a namespace package
+    script_location = Path(next(iter(migrations.__path__)))
     config = Config()
-    config.set_main_option("script_location", str(Path(migrations.__file__).parent))
+    config.set_main_option("script_location", str(script_location))
     if url is not None:
         config.attributes["database_url"] = url
     return config
