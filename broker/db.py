@@ -9,9 +9,10 @@ deployment, the default) and PostgreSQL through asyncpg. The schema is owned by 
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from datetime import UTC, datetime
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 from alembic import command
 from alembic.config import Config
@@ -39,9 +40,12 @@ __all__ = [
     "current_revision",
     "downgrade_database",
     "head_revision",
+    "migrating_on",
     "upgrade_database",
     "utcnow",
 ]
+
+T = TypeVar("T")
 
 # Constraint names are part of the schema: a convention makes them predictable, so that a
 # later migration can drop or alter them by name on every back-end (SQLite batch mode needs it).
@@ -182,25 +186,51 @@ def head_revision() -> str | None:
 
 async def upgrade_database(url: str) -> None:
     """Bring the database at `url` to the head revision (idempotent)."""
-    await _on_connection(url, lambda connection, config: command.upgrade(config, "head"))
+    await _on_connection(url, lambda config: command.upgrade(config, "head"), migrating=True)
 
 
 async def downgrade_database(url: str, revision: str = "base") -> None:
     """Step the database at `url` back to `revision` (``base``: drop every table)."""
-    await _on_connection(url, lambda connection, config: command.downgrade(config, revision))
+    await _on_connection(url, lambda config: command.downgrade(config, revision), migrating=True)
 
 
 async def current_revision(url: str) -> str | None:
     """The revision the database is at, None for a database never migrated."""
 
-    def read(connection: Connection, _config: Config) -> str | None:
+    def read(config: Config) -> str | None:
+        connection = config.attributes["connection"]
         return MigrationContext.configure(connection).get_current_revision()
 
-    return await _on_connection(url, read)
+    return await _on_connection(url, read, migrating=False)
 
 
-async def _on_connection(url: str, fn: Any) -> Any:
-    """Run the sync Alembic `fn(connection, config)` on one connection of a fresh engine.
+def migrating_on(connection: Connection, fn: Callable[[], T]) -> T:
+    """Run `fn`, which migrates the database through `connection`, the safe way for SQLite.
+
+    On SQLite, foreign keys are off while migrating, as Alembic advises for batch mode: a batch
+    migration rebuilds a table (copy, drop, rename), and dropping a parent table with foreign
+    keys on would cascade-delete its children. ``PRAGMA foreign_key_check`` then verifies,
+    before the caller commits, that the migrated data is still consistent.
+    Call it first thing on a fresh connection (a PRAGMA is ignored inside a transaction).
+    """
+    if connection.dialect.name != "sqlite":
+        return fn()
+    if connection.in_transaction():
+        raise RuntimeError("migrating_on needs a connection outside a transaction")
+    cursor = connection.connection.dbapi_connection.cursor()  # type: ignore[union-attr]
+    try:
+        cursor.execute("PRAGMA foreign_keys=OFF")
+    finally:
+        cursor.close()
+    result = fn()
+    broken = connection.exec_driver_sql("PRAGMA foreign_key_check").all()
+    if broken:
+        raise RuntimeError(f"the migration broke foreign keys: {broken[:5]}")
+    return result
+
+
+async def _on_connection(url: str, fn: Callable[[Config], T], *, migrating: bool) -> T:
+    """Run the sync Alembic `fn(config)` on one connection of a fresh engine, then commit.
 
     This is Alembic's connection-sharing recipe for asyncio: env.py finds the connection in
     ``config.attributes["connection"]`` and runs on it instead of making its own engine.
@@ -209,10 +239,12 @@ async def _on_connection(url: str, fn: Any) -> Any:
     try:
         async with engine.connect() as connection:
 
-            def run(sync_connection: Connection) -> Any:
+            def run(sync_connection: Connection) -> T:
                 config = alembic_config(url)
                 config.attributes["connection"] = sync_connection
-                return fn(sync_connection, config)
+                if migrating:
+                    return migrating_on(sync_connection, lambda: fn(config))
+                return fn(config)
 
             result = await connection.run_sync(run)
             await connection.commit()

@@ -20,7 +20,7 @@ from alembic.autogenerate.api import AutogenContext
 from sqlalchemy import Connection
 
 import broker.models  # noqa: F401  (puts every table on Base.metadata)
-from broker.db import Base, UTCDateTime, create_engine
+from broker.db import Base, UTCDateTime, create_engine, migrating_on
 
 config = context.config
 target_metadata = Base.metadata
@@ -62,7 +62,11 @@ async def run_async_migrations() -> None:
     engine = create_engine(_database_url())
     try:
         async with engine.connect() as connection:
-            await connection.run_sync(do_run_migrations)
+            await connection.run_sync(
+                lambda sync_connection: migrating_on(
+                    sync_connection, lambda: do_run_migrations(sync_connection)
+                )
+            )
             await connection.commit()
     finally:
         await engine.dispose()

@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+import asyncio
 from typing import Any
 
+import pytest
+from alembic import command
 from alembic.autogenerate import compare_metadata
 from alembic.runtime.migration import MigrationContext
 from sqlalchemy import Connection, inspect
@@ -11,6 +14,7 @@ from sqlalchemy import Connection, inspect
 import broker.models  # noqa: F401  (every table on Base.metadata)
 from broker.db import (
     Base,
+    alembic_config,
     create_engine,
     current_revision,
     downgrade_database,
@@ -70,3 +74,19 @@ async def test_downgrade_to_base_then_upgrade_again(empty_database_url: str) -> 
 
 async def test_the_session_database_is_at_head(database_url: str) -> None:
     assert await current_revision(database_url) == head_revision()
+
+
+def test_alembic_commands_on_their_own_engine(
+    empty_database_url: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """env.py without a shared connection: it builds its own async engine (``asyncio.run``)."""
+    config = alembic_config(empty_database_url)
+    command.upgrade(config, "head")
+    assert asyncio.run(current_revision(empty_database_url)) == head_revision()
+    command.downgrade(config, "base")
+    assert asyncio.run(current_revision(empty_database_url)) is None
+
+    capsys.readouterr()
+    command.upgrade(config, "head", sql=True)  # offline: prints the SQL script
+    script = capsys.readouterr().out
+    assert "CREATE TABLE rides" in script and "CREATE TABLE ride_transitions" in script

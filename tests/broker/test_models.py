@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import uuid
 from datetime import UTC, datetime, timedelta, timezone
+from pathlib import Path
 
 import pytest
 from sqlalchemy import select
@@ -13,6 +14,7 @@ from sqlalchemy.orm.exc import StaleDataError
 
 from broker.audit.models import AuditRow
 from broker.audit.service import record
+from broker.db import create_engine
 from broker.elevators.models import ElevatorRow
 from broker.rides.models import RideRow, RideTransitionRow
 from broker.robots.models import RobotRow
@@ -200,3 +202,28 @@ async def test_each_test_starts_from_an_empty_database(session: AsyncSession) ->
     """The rolled-back outer transaction: commits of the other tests left nothing."""
     for model in (RobotRow, RideRow, RideTransitionRow, AuditRow, ElevatorRow):
         assert (await session.scalars(select(model))).all() == []
+
+
+async def test_sqlite_engine_setup(tmp_path: Path) -> None:
+    """A SQLite file gets its folder, WAL and foreign keys; in memory, one shared database."""
+    url = f"sqlite+aiosqlite:///{tmp_path / 'deep' / 'er' / 'broker.db'}"
+    engine = create_engine(url)
+    try:
+        async with engine.connect() as connection:
+            mode = await connection.exec_driver_sql("PRAGMA journal_mode")
+            assert mode.scalar() == "wal"
+            keys = await connection.exec_driver_sql("PRAGMA foreign_keys")
+            assert keys.scalar() == 1
+        assert (tmp_path / "deep" / "er" / "broker.db").exists()
+    finally:
+        await engine.dispose()
+
+    memory = create_engine("sqlite+aiosqlite://")
+    try:
+        async with memory.begin() as connection:
+            await connection.exec_driver_sql("CREATE TABLE t (x INTEGER)")
+        async with memory.connect() as connection:
+            count = await connection.exec_driver_sql("SELECT count(*) FROM t")
+            assert count.scalar() == 0
+    finally:
+        await memory.dispose()
