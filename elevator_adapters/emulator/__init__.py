@@ -1,0 +1,1 @@
+"""The elevator emulator: car model, simulated people, the button device and its transports."""
