@@ -4,8 +4,10 @@ A ride is unique per (robot, client request id), which makes a re-sent request i
 `RideRow.version` is SQLAlchemy's optimistic-concurrency counter (``version_id_col``): every
 UPDATE of a ride increments it and checks the old value, so two writers racing on the same ride
 cannot both win (the loser gets `sqlalchemy.orm.exc.StaleDataError`). Do not set it by hand.
-Transitions are appended through the relationship (``ride.transitions.append(...)``), with
-``seq`` counting from 1.
+Transitions are appended through the relationship (``ride.transitions.append(...)``); ``seq`` is
+the index in the history of `broker.core.ride.Ride` (0 for the creation, whose ``event`` is
+None). ``target`` is the floor the car is taking the robot to when it differs from the
+destination (a diverted ride), as in the core.
 """
 
 from __future__ import annotations
@@ -28,6 +30,7 @@ class RideRow(Base):
     client_request_id: Mapped[str] = mapped_column(String(128))
     origin: Mapped[str] = mapped_column(String(64))
     destination: Mapped[str] = mapped_column(String(64))
+    target: Mapped[str | None] = mapped_column(String(64), doc="set when diverted")
     elevator_id: Mapped[str | None] = mapped_column(ForeignKey("elevators.id", ondelete="SET NULL"))
     state: Mapped[str] = mapped_column(String(32), index=True)
     priority: Mapped[int] = mapped_column(default=0)
@@ -61,7 +64,7 @@ class RideTransitionRow(Base):
     seq: Mapped[int] = mapped_column()
     from_state: Mapped[str | None] = mapped_column(String(32))
     to_state: Mapped[str] = mapped_column(String(32))
-    event: Mapped[str] = mapped_column(String(64))
+    event: Mapped[str | None] = mapped_column(String(64), doc="None for the creation")
     cause: Mapped[str] = mapped_column(String(500))
     actor: Mapped[str] = mapped_column(String(200))
     at: Mapped[datetime] = mapped_column(default=utcnow)

@@ -82,13 +82,18 @@ async def test_ride_round_trip_with_transitions_ordered_by_seq(session: AsyncSes
     session.add(ElevatorRow(id="E1"))
     ride = _ride(elevator_id="E1", priority=3)
     # appended out of order on purpose: the relationship orders by seq
-    for seq, (before, after) in [(2, ("queued", "assigned")), (1, (None, "queued"))]:
+    steps = [
+        (2, "queued", "assigned", "assign"),
+        (0, None, "requested", None),
+        (1, "requested", "queued", "accept"),
+    ]
+    for seq, before, after, event in steps:
         ride.transitions.append(
             RideTransitionRow(
                 seq=seq,
                 from_state=before,
                 to_state=after,
-                event="e",
+                event=event,
                 cause="test",
                 actor="scheduler",
                 detail={"car": "E1", "n": seq},
@@ -103,9 +108,11 @@ async def test_ride_round_trip_with_transitions_ordered_by_seq(session: AsyncSes
     assert loaded is not None
     assert (loaded.state, loaded.priority, loaded.elevator_id) == ("requested", 3, "E1")
     assert loaded.version == 1
-    assert [t.seq for t in loaded.transitions] == [1, 2]
-    assert [t.to_state for t in loaded.transitions] == ["queued", "assigned"]
-    assert loaded.transitions[1].detail == {"car": "E1", "n": 2}
+    assert [t.seq for t in loaded.transitions] == [0, 1, 2]
+    assert [t.to_state for t in loaded.transitions] == ["requested", "queued", "assigned"]
+    assert [t.event for t in loaded.transitions] == [None, "accept", "assign"]
+    assert loaded.transitions[2].detail == {"car": "E1", "n": 2}
+    assert loaded.target is None
     assert loaded.transitions[0].at.tzinfo is UTC
 
 
