@@ -103,6 +103,7 @@ class ProtocolClient(ElevatorAdapter):
         self._last_tx = 0.0
         self._tries = 0
         self._dead: asyncio.Future[str] | None = None  # resolved to drop the live connection
+        self._early_fields: dict[str, str] = {}  # events seen during the handshake
         self._supervisor: asyncio.Task[None] | None = None
         self._unavailable_timer: asyncio.TimerHandle | None = None
 
@@ -231,6 +232,7 @@ class ProtocolClient(ElevatorAdapter):
             raise ProtocolError(f"device speaks versions {greeting.versions}, we speak 1")
         self._apply_hello(greeting)
         self._dead = loop.create_future()
+        self._early_fields = {}
         tasks = {asyncio.create_task(self._read_loop(link))}
         try:
             ack = await self._exchange(
@@ -240,6 +242,7 @@ class ProtocolClient(ElevatorAdapter):
             if self._want_hold:  # re-assert the hold before anything else
                 fields = {**fields, **(await self._exchange(link, Verb.KEEPOPEN)).fields}
                 self._hold_sent_at = loop.time()
+            fields = {**fields, **self._early_fields}
             self.link_state, self._tries = LinkState.READY, 0
             if self._unavailable_timer is not None:
                 self._unavailable_timer.cancel()
@@ -273,8 +276,10 @@ class ProtocolClient(ElevatorAdapter):
                 message = parse_device_line(line)
             except ValueError as exc:
                 raise ProtocolError(f"garbage from the device: {line[:40]!r}") from exc
-            if isinstance(message, Event):
+            if isinstance(message, Event) and self.link_state is LinkState.READY:
                 self._apply_fields(message.fields)
+            elif isinstance(message, Event):  # during the handshake: applied with its result
+                self._early_fields.update(message.fields)
             elif isinstance(message, Reply) and message.id == "*":
                 raise ConnectionLost(f"device hung up: {message.code} {message.message}")
             elif isinstance(message, Reply):
