@@ -82,6 +82,7 @@ class Car:
     asked: set[str] = field(default_factory=set)  # floors the broker pressed, not yet served
     promised: dict[str, float] = field(default_factory=dict)  # ride -> completion promised (abs)
     door_held: bool = False
+    pressed_at: float = 0.0  # when the broker last pressed the next stop's floor
     unverified_stop: bool = False  # stopped at a floor it could not verify: probe on close
     trip_from: str | None = None  # verified floor the current trip started from
     trip_closed_at: float | None = None

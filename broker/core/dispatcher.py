@@ -44,6 +44,7 @@ from broker.core.errors import (
     NoCarServes,
     NotRideOwner,
     RequestConflict,
+    RobotBusy,
     UnknownElevator,
     UnknownFloor,
     UnknownRide,
@@ -81,6 +82,7 @@ class DispatchConfig:
     queue_timeout_s: float = 600.0
     call_timeout_s: float = 240.0
     arrival_confidence: float = 0.99
+    repress_s: float = 10.0  # press the awaited floor again while the car has not come
     transfer_s: float = 8.0
 
 
@@ -128,9 +130,9 @@ class Dispatcher:
             c.serves(origin, destination) for c in self.cars.values()
         ):
             raise NoCarServes(origin, destination)
-        active = [r for r in self.rides.values() if r.robot_id == robot_id]
+        active = self._rides_of(robot_id)
         if active:
-            raise RequestConflict(client_request_id)
+            raise RobotBusy(robot_id, active[0].id)
         ride = new_ride(
             ride_id=self._new_id(),
             robot_id=robot_id,
@@ -290,6 +292,11 @@ class Dispatcher:
                     self._end(ride, RideEvent.expire, now, cause="the robot's lease expired")
         for car in self.cars.values():
             self._expire_holds(car, now)
+            waiting = car.phase is Phase.travelling and car.plan and car.usable
+            if waiting and now - car.pressed_at >= self.config.repress_s:
+                # like Open-RMF's re-published requests: a press lost, or made while the door
+                # was closing on the awaited floor, is made again
+                self._press(car, car.plan[0].floor, now)
         for ride in list(self.rides.values()):
             waited = now - ride.requested_at
             if ride.state is RideState.queued and waited > self.config.queue_timeout_s:
@@ -351,15 +358,15 @@ class Dispatcher:
     def queue(self, elevator_id: str) -> list[Stop]:
         return list(self._car(elevator_id).plan)
 
-    def waiting(self) -> list[Ride]:
+    def waiting(self, *, now: float) -> list[Ride]:
         """Rides without a car, in the order they will be considered."""
         queued = [r for r in self.rides.values() if r.state is RideState.queued]
-        return sorted(queued, key=lambda r: self._rank(r, None))
+        return sorted(queued, key=lambda r: self._rank(r, now))
 
     # ------------------------------------------------------------------ assignment
 
-    def _rank(self, ride: Ride, now: float | None) -> tuple[float, float]:
-        if self.config.policy == "fcfs_exclusive" or now is None:
+    def _rank(self, ride: Ride, now: float) -> tuple[float, float]:
+        if self.config.policy == "fcfs_exclusive":
             return (ride.requested_at, 0.0)
         effective = ride.priority + self.config.ageing_per_s * (now - ride.requested_at)
         return (-effective, ride.requested_at)
@@ -390,7 +397,7 @@ class Dispatcher:
                 detail={"eta_s": round(insertion.completion_s, 1)},
                 elevator_id=car.id,
             )
-            if car.phase is Phase.at_stop and car.plan[0].floor == ride.origin:
+            if car.phase is Phase.at_stop and ride.id in car.plan[0].pickups:
                 self._board(car, self.rides[ride.id], now)  # it joins the stop in progress
 
     def _insertion(self, car: Car, ride: Ride, now: float):
@@ -427,13 +434,17 @@ class Dispatcher:
     def _go_to_next_stop(self, car: Car, now: float) -> None:
         stop = car.plan[0]
         car.phase = Phase.travelling
-        car.asked.add(stop.floor)
-        self._out.append(PressFloor(car.id, stop.floor))
+        self._press(car, stop.floor, now)
         for ride_id in stop.pickups:
             ride = self.rides[ride_id]
             if ride.state is RideState.assigned:
                 self._call(car, ride, now)
         self._out.append(CarChanged(car.id))
+
+    def _press(self, car: Car, floor: str, now: float) -> None:
+        car.asked.add(floor)
+        car.pressed_at = now
+        self._out.append(PressFloor(car.id, floor))
 
     def _call(self, car: Car, ride: Ride, now: float) -> None:
         if ride.state is RideState.assigned:
@@ -445,16 +456,13 @@ class Dispatcher:
     def _door_closed(self, car: Car, now: float) -> None:
         car.door = DoorState.closed
         estimate = car.floor
-        if car.trip_closed_at is None:
-            car.trip_closed_at = now
-            confident = estimate.confidence >= self.config.arrival_confidence
-            car.trip_from = estimate.value if confident else None
+        confident = estimate.confidence >= self.config.arrival_confidence
+        car.trip_closed_at, car.trip_from = now, (estimate.value if confident else None)
         car.estimator.door_closed(now)
         if car.unverified_stop and car.plan and car.usable:
             # probe: press the target again; at the target the door re-opens at once
             car.unverified_stop = False
-            car.asked.add(car.plan[0].floor)
-            self._out.append(PressFloor(car.id, car.plan[0].floor))
+            self._press(car, car.plan[0].floor, now)
 
     def _door_opened(self, car: Car, now: float) -> None:
         if car.phase is Phase.at_stop or car.door in (DoorState.opening, DoorState.open):
@@ -468,6 +476,10 @@ class Dispatcher:
             self._at_floor(car, target, now)
             return
         car.unverified_stop = True
+        car.trip_closed_at, car.trip_from = (
+            None,
+            None,
+        )  # a trip whose end is unknown teaches nothing
         for ride in self._riders(car):
             self._event(
                 ride,
@@ -536,11 +548,16 @@ class Dispatcher:
             car.holds.request(ride.id, now)
 
     def _expire_holds(self, car: Car, now: float) -> None:
-        if car.phase is not Phase.at_stop:
+        if car.phase is not Phase.at_stop or not car.plan:
             return
-        for ride_id in car.holds.expire(now):
+        car.holds.expire(now)
+        for ride_id in car.plan[0].pickups:
             ride = self.rides.get(ride_id)
-            if ride is not None and ride.state is RideState.boarding:
+            if (
+                ride is not None
+                and ride.state is RideState.boarding
+                and ride_id not in car.holds.grants
+            ):
                 self._end(
                     ride,
                     RideEvent.fail,
@@ -568,6 +585,13 @@ class Dispatcher:
         car.plan = car.plan[1:]
         car.holds.end_stop()
         car.phase = Phase.idle
+        if car.plan and car.plan[0].floor == stop.floor and car.usable:
+            # the next stop is on this floor (one ride after another): it starts at once
+            car.phase = Phase.travelling
+            self._at_floor(car, stop.floor, now)
+            if not car.holds.held(now):
+                self._release(car)
+            return
         if car.plan and car.usable:
             self._go_to_next_stop(car, now)
         self._release(car)

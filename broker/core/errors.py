@@ -7,7 +7,8 @@ DomainError
  ├── UnknownElevator       an elevator id that the site does not declare (HTTP 404)
  ├── UnknownRide           a ride id the dispatcher does not hold (HTTP 404)
  ├── NotRideOwner          a robot acting on another robot's ride (HTTP 403)
- └── RequestConflict       a client request id re-sent with different content (HTTP 409)
+ ├── RequestConflict       a client request id re-sent with different content (HTTP 409)
+ └── RobotBusy             a robot asking for a second ride while one is active (HTTP 409)
 """
 
 from __future__ import annotations
@@ -19,7 +20,7 @@ class DomainError(Exception):
 
 class IllegalTransition(DomainError):
     def __init__(self, *, ride_id: str, state: str, event: str) -> None:
-        super().__init__(f"ride {ride_id} is {state}: event {event!r} is not allowed")
+        super().__init__(f"ride {ride_id} is {state}: event '{event}' is not allowed")
         self.ride_id = ride_id
         self.state = state
         self.event = event
@@ -58,3 +59,9 @@ class RequestConflict(DomainError):
         super().__init__(
             f"client request id {client_request_id!r} was already used for a different ride"
         )
+
+
+class RobotBusy(DomainError):
+    def __init__(self, robot_id: str, ride_id: str) -> None:
+        super().__init__(f"robot {robot_id!r} already has an active ride {ride_id}")
+        self.ride_id = ride_id

@@ -64,7 +64,8 @@ def arrived(estimate: FloorEstimate, target: str, *, threshold: float) -> bool:
 
 
 # prior weight of where the car goes next, from floor j: to a floor it was asked for or on the
-# way there; back to j (the door re-opened); anywhere else (calls the broker does not know)
+# way there (or staying at j when j itself was pressed: the door re-opens); staying at j
+# otherwise (someone held the door); anywhere else (calls the broker does not know)
 _W_ON_PATH, _W_STAY, _W_OTHER = 1.0, 0.1, 0.02
 _CERTAIN = 0.999
 
@@ -84,6 +85,7 @@ class FloorEstimator:
     source: str = "none"
     closed_at: float | None = None
     _before_trip: dict[str, float] = field(default_factory=dict)
+    _pending: Displacement | None = None
     _learned: int = 0
 
     def __post_init__(self) -> None:
@@ -100,8 +102,11 @@ class FloorEstimator:
                 self._set_certain(
                     floor, "sighting" if isinstance(evidence, Sighting) else "adapter"
                 )
-            case Displacement(metres, sigma):
-                self._displacement(metres, sigma)
+            case Displacement():
+                if self.closed_at is not None:  # the trip is not over: weigh it at the stop
+                    self._pending = evidence
+                else:
+                    self._displacement(evidence)
         return self.estimate()
 
     def door_closed(self, now: float) -> None:
@@ -132,6 +137,9 @@ class FloorEstimator:
             posterior[k] = total
         self._normalise(posterior, fallback=start)
         self.source = "kinematic"
+        if self._pending is not None:
+            self._displacement(self._pending)
+            self._pending = None
         return self.estimate()
 
     def learn(self, *, from_floor: str, to_floor: str, elapsed: float) -> None:
@@ -143,14 +151,15 @@ class FloorEstimator:
             self.elevations[k] - self.elevations[i], speed=self.speed, accel=self.accel
         )
         alpha = 0.3 if self._learned < 5 else 0.1
-        error = residual - self.start_delay_s
+        # a trip much longer than expected waited somewhere (a hall call, a held door): clip it
+        error = max(-3 * self.sigma_s, min(3 * self.sigma_s, residual - self.start_delay_s))
         self.start_delay_s += alpha * error
         self.sigma_s = max(0.25, math.sqrt((1 - alpha) * self.sigma_s**2 + alpha * error * error))
         self._learned += 1
 
     def _prior(self, j: int, k: int, asked: frozenset[str], index: dict[str, int]) -> float:
-        if j == k:
-            return _W_STAY
+        if j == k:  # re-opening without moving: expected if its own floor was pressed
+            return _W_ON_PATH if self.floors[j] in asked else _W_STAY
         for floor in asked:
             a = index.get(floor)
             if a is not None and a != j and min(j, a) <= k <= max(j, a):
@@ -169,13 +178,18 @@ class FloorEstimator:
         z = (elapsed - expected) / sigma
         return math.exp(-0.5 * z * z) / sigma
 
-    def _displacement(self, metres: float, sigma: float) -> None:
+    def _displacement(self, evidence: Displacement) -> None:
+        """Weigh the stop's belief by how well each floor explains the measured displacement
+        from where the trip started."""
         start = self._before_trip or self.belief
         elevation = dict(zip(self.floors, self.elevations, strict=True))
         posterior = {}
         for k in self.floors:
             posterior[k] = self.belief[k] * sum(
-                p * math.exp(-0.5 * ((elevation[k] - elevation[j] - metres) / sigma) ** 2)
+                p
+                * math.exp(
+                    -0.5 * ((elevation[k] - elevation[j] - evidence.metres) / evidence.sigma_m) ** 2
+                )
                 for j, p in start.items()
             )
         self._normalise(posterior, fallback=self.belief)

@@ -101,19 +101,18 @@ def feasible(
 
 def _with(
     plan: list[Stop], index: int, floor: str, *, pickup: str | None, dropoff: str | None
-) -> list[Stop]:
-    """`plan` with the ride added at position `index`, merged into that stop if same floor."""
+) -> tuple[list[Stop], int]:
+    """`plan` with the ride added before position `index`, merged into a neighbouring stop on
+    the same floor (a car never makes two stops in a row on one floor)."""
     new = list(plan)
-    if index < len(new) and new[index].floor == floor:
-        stop = new[index]
-        new[index] = replace(
-            stop,
-            pickups=stop.pickups + ((pickup,) if pickup else ()),
-            dropoffs=stop.dropoffs + ((dropoff,) if dropoff else ()),
-        )
-    else:
-        new.insert(index, Stop(floor, (pickup,) if pickup else (), (dropoff,) if dropoff else ()))
-    return new
+    add_p, add_d = ((pickup,) if pickup else ()), ((dropoff,) if dropoff else ())
+    for at in (index, index - 1):
+        if 0 <= at < len(new) and new[at].floor == floor:
+            stop = new[at]
+            new[at] = replace(stop, pickups=stop.pickups + add_p, dropoffs=stop.dropoffs + add_d)
+            return new, at
+    new.insert(index, Stop(floor, add_p, add_d))
+    return new, index
 
 
 @dataclass(frozen=True, slots=True)
@@ -155,12 +154,13 @@ def insert_ride(
             candidates.append(tail)
     else:
         for i in range(len(plan) + 1):
-            merges = i < len(plan) and plan[i].floor == origin
-            if i < locked and not merges:  # no new stop before the one the car is bound for
-                continue
-            with_pickup = _with(plan, i, origin, pickup=ride_id, dropoff=None)
-            for j in range(i + 1, len(with_pickup) + 1):
-                candidates.append(_with(with_pickup, j, destination, pickup=None, dropoff=ride_id))
+            with_pickup, at = _with(plan, i, origin, pickup=ride_id, dropoff=None)
+            if at < locked and len(with_pickup) > len(plan):
+                continue  # no new stop before the one the car is bound for
+            for j in range(at + 1, len(with_pickup) + 1):
+                candidates.append(
+                    _with(with_pickup, j, destination, pickup=None, dropoff=ride_id)[0]
+                )
     all_footprints = {**footprints, ride_id: footprints[ride_id]}
     best: Insertion | None = None
     for candidate in candidates:
@@ -176,7 +176,7 @@ def insert_ride(
         ):
             continue
         added = sum(max(0.0, after[r] - before[r]) for r in before)
-        cost = after[ride_id] + added
+        cost = after[ride_id] + added  # the sum of all completion times grows by this
         if best is None or cost < best.cost_s:
             best = Insertion(candidate, after[ride_id], cost)
     return best
