@@ -242,6 +242,7 @@ class ProtocolClient(ElevatorAdapter):
             if self._want_hold:  # re-assert the hold before anything else
                 fields = {**fields, **(await self._exchange(link, Verb.KEEPOPEN)).fields}
                 self._hold_sent_at = loop.time()
+            await self._exchange(link, Verb.PING)  # a device that greets but hangs stays out
             fields = {**fields, **self._early_fields}
             self.link_state, self._tries = LinkState.READY, 0
             if self._unavailable_timer is not None:
@@ -267,6 +268,7 @@ class ProtocolClient(ElevatorAdapter):
         reply = await asyncio.wait_for(future, self.options.command_timeout_s)
         if reply.kind == "ERR":
             raise ProtocolError(f"device refused {verb}: {reply.code} {reply.message}")
+        self._last_tx = asyncio.get_running_loop().time()
         return reply
 
     async def _read_loop(self, link: Link) -> None:

@@ -41,7 +41,9 @@ class _Connection:
             self.out.put_nowait(None)
 
     def abort(self) -> None:
-        self.closing = True
+        if not self.closing:
+            self.closing = True
+            self.out.put_nowait(None)  # there is always room for it: see send()
         self.writer.transport.abort()
 
     async def write_loop(self) -> None:
