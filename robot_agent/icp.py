@@ -1,0 +1,238 @@
+"""Point-to-point ICP of a scan against the floor map (paper Section 2.2, equation (3)).
+
+`localise` matches the scan points ``d_j`` (sensor frame) to the map points ``r_i`` and finds
+the pose ``(R, t)`` minimising ``E(R, t) = sum_ij w_ij |r_i - (R d_j + t)|^2``, where
+``w_ij = 1`` when ``r_i`` is the map point closest to ``R d_j + t`` and closer than the
+correspondence gate, else 0 (an outlier: a closed door, a person, anything not in the map).
+
+Points are handled as complex numbers ``x + iy``: a rotation is a product by ``e^{i theta}``,
+and the 2D Kabsch solution is the argument of one complex dot product, so one iteration is a
+dozen vectorised operations on ``(L,)`` arrays.
+
+The result says when not to trust the pose (`LostReason`): no usable points, too few matches,
+a jump away from the initial guess (divergence), no convergence, or degenerate geometry (the
+matched map normals leave a direction unconstrained, as in a long featureless corridor).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from enum import StrEnum
+
+import numpy as np
+from numpy.typing import NDArray
+
+from robot_agent.errors import ScanError
+from robot_agent.nearest import NearestPointGrid
+from robot_agent.se2 import wrap_angle
+
+__all__ = ["IcpConfig", "IcpResult", "LostReason", "localise"]
+
+FloatArray = NDArray[np.float64]
+
+
+class LostReason(StrEnum):
+    NO_VALID_POINTS = "no_valid_points"
+    TOO_FEW_MATCHES = "too_few_matches"
+    DIVERGED = "diverged"
+    NOT_CONVERGED = "not_converged"
+    DEGENERATE = "degenerate"
+
+
+@dataclass(frozen=True)
+class IcpConfig:
+    # the gate: a farther pair is an outlier (w_ij = 0); wide to capture, then tight to refine,
+    # so that a door in motion near its jambs does not pull the pose (paper Figures 8-11)
+    max_correspondence_m: float = 0.3
+    final_correspondence_m: float = 0.1
+    max_iterations: int = 60
+    tolerance_m: float = 1e-4  # converged when a step moves less than this ...
+    tolerance_rad: float = 1e-4  # ... and turns less than this
+    min_active_points: int = 40
+    min_active_fraction: float = 0.2  # of the scan's valid points
+    max_jump_m: float = 1.0  # farther from the initial guess: diverged
+    max_jump_rad: float = 0.5
+    # effective number of points constraining the weakest translation direction
+    min_weak_constraint: float = 15.0
+    max_extrapolation: float = 10.0  # cap of an accelerated step, in last steps
+
+
+@dataclass(frozen=True)
+class IcpResult:
+    """The outcome of one scan's localisation.
+
+    ``map_from_sensor``: the pose ``(3,)`` (x, y, theta); meaningful only when `ok`.
+    ``active_points``: scan points within the gate at that pose (the paper's active points).
+    ``weak_direction``: ``(2,)`` unit vector of the least constrained translation.
+    """
+
+    map_from_sensor: FloatArray
+    scan_points: int
+    active_points: int
+    mean_inlier_distance_m: float
+    iterations: int
+    converged: bool
+    weak_constraint: float
+    weak_direction: FloatArray
+    lost_reason: LostReason | None = None
+
+    @property
+    def ok(self) -> bool:
+        return self.lost_reason is None
+
+
+def localise(
+    grid: NearestPointGrid,
+    points_in_sensor: FloatArray,
+    initial_map_from_sensor: FloatArray,
+    config: IcpConfig = IcpConfig(),
+) -> IcpResult:
+    """Register scan points ``(L, 2)`` (sensor frame) to the map from a pose guess ``(3,)``.
+
+    Raises `ScanError` for malformed input (shapes, non-finite points or guess); a well formed
+    scan that cannot be localised gives a result with `lost_reason` set.
+    """
+    points = np.asarray(points_in_sensor, dtype=np.float64)
+    guess = np.asarray(initial_map_from_sensor, dtype=np.float64)
+    if points.ndim != 2 or points.shape[1] != 2:
+        raise ScanError(f"scan points must have shape (L, 2), got {points.shape}")
+    if guess.shape != (3,) or not np.isfinite(guess).all():
+        raise ScanError(f"the initial pose must be 3 finite numbers, got {guess}")
+    scan = np.ascontiguousarray(points[np.isfinite(points).all(axis=1)]).view(np.complex128)[:, 0]
+    if scan.shape[0] < 3:
+        return _lost(guess, scan.shape[0], LostReason.NO_VALID_POINTS)
+
+    rot = np.exp(1j * guess[2])  # R as e^{i theta}
+    trans = complex(guess[0], guess[1])  # t
+    gate = config.max_correspondence_m
+    previous: tuple[complex, float] | None = None  # last parameter change, for extrapolation
+    converged = False
+    iteration = 0
+    index = np.empty(0, dtype=np.intp)
+    inlier = distance = np.empty(0)
+    for iteration in range(1, config.max_iterations + 1):  # noqa: B007 (reported below)
+        scan_in_map = rot * scan + trans  # R d_j + t
+        index = grid.closest(scan_in_map)  # r_i closest to R d_j + t
+        residual = grid.points_c.take(index) - scan_in_map  # r_i - (R d_j + t)
+        distance = np.abs(residual)
+        inlier = distance < gate  # w_ij = 1; 0 for outliers
+        p, r = scan_in_map[inlier], residual[inlier]
+        n = p.shape[0]
+        if n < 3:
+            break
+        # (R', t') = argmin sum w_ij |r_i - (R' p_j + t')|^2, closed form (2D Kabsch):
+        # R' = arg of sum conj(p_j - p_mean) (q_j - q_mean) with q_j = p_j + r_j
+        p_sum, r_sum = p.sum(), r.sum()
+        spread = np.vdot(p, p).real - abs(p_sum) ** 2 / n  # sum |p_j - p_mean|^2
+        h = spread + np.vdot(p, r) - np.conj(p_sum) * r_sum / n
+        step_rot = h / abs(h)
+        step_trans = (p_sum + r_sum) / n - step_rot * p_sum / n  # q_mean - R' p_mean
+        rot, new_trans = step_rot * rot, step_rot * trans + step_trans
+        change = (new_trans - trans, float(np.angle(step_rot)))
+        trans = new_trans
+        if abs(change[0]) < config.tolerance_m and abs(change[1]) < config.tolerance_rad:
+            if gate <= config.final_correspondence_m:
+                converged = True
+                break
+            gate, previous = config.final_correspondence_m, None  # refine with the tight gate
+            continue
+        # accelerated ICP (Besl & McKay 1992, IV-D): steps in a steady direction that shrink
+        # by a ratio rho converge geometrically (along a corridor, slowly): jump to the limit
+        gain = _extrapolation_gain(previous, change, config.max_extrapolation)
+        if gain > 0:
+            trans += gain * change[0]
+            rot *= np.exp(1j * gain * change[1])
+            previous = None
+        else:
+            previous = change
+    return _assess(
+        grid,
+        index,
+        distance,
+        inlier,
+        rot / abs(rot),
+        trans,
+        guess,
+        iteration,
+        converged,
+        scan.shape[0],
+        config,
+    )
+
+
+def _extrapolation_gain(
+    previous: tuple[complex, float] | None, change: tuple[complex, float], limit: float
+) -> float:
+    """``rho / (1 - rho)`` (capped) when two successive changes are nearly parallel and
+    shrinking by ``rho``; 0 when they are not. Rotation counts as its arc at 1 m."""
+    if previous is None:
+        return 0.0
+    a = np.array([previous[0].real, previous[0].imag, previous[1]])
+    b = np.array([change[0].real, change[0].imag, change[1]])
+    norm_a, norm_b = float(np.linalg.norm(a)), float(np.linalg.norm(b))
+    if norm_a == 0 or norm_b == 0 or float(a @ b) < 0.95 * norm_a * norm_b:
+        return 0.0
+    rho = norm_b / norm_a
+    return min(rho / (1.0 - rho), limit) if rho < 1.0 else 0.0
+
+
+def _assess(
+    grid: NearestPointGrid,
+    index: NDArray[np.int32],
+    distance: FloatArray,
+    inlier: NDArray[np.bool_],
+    rot: complex,
+    trans: complex,
+    guess: FloatArray,
+    iterations: int,
+    converged: bool,
+    scan_points: int,
+    config: IcpConfig,
+) -> IcpResult:
+    """The checks that make a pose trustworthy, on the last iteration's correspondences."""
+    active = int(np.count_nonzero(inlier))
+    mean_distance = float(distance[inlier].mean()) if active else float("nan")
+    normals = grid.normals.take(index[inlier], axis=0)  # (A, 2)
+    (sxx, sxy), (_, syy) = normals.T @ normals  # sum n n^T over the active points
+    # eigen-decomposition of the symmetric 2 x 2 information matrix, in closed form
+    half_trace, root = (sxx + syy) / 2, float(np.hypot((sxx - syy) / 2, sxy))
+    weak = half_trace - root
+    angle = 0.5 * np.arctan2(2 * sxy, sxx - syy) + np.pi / 2  # direction of the weak eigenvalue
+    estimate = np.array([trans.real, trans.imag, float(np.angle(rot))])
+    jump_m = float(np.hypot(*(estimate[:2] - guess[:2])))
+    jump_rad = abs(float(wrap_angle(estimate[2] - guess[2])))
+
+    reason: LostReason | None = None
+    if active < max(config.min_active_points, config.min_active_fraction * scan_points):
+        reason = LostReason.TOO_FEW_MATCHES
+    elif jump_m > config.max_jump_m or jump_rad > config.max_jump_rad:
+        reason = LostReason.DIVERGED
+    elif not converged:
+        reason = LostReason.NOT_CONVERGED
+    elif weak < config.min_weak_constraint:
+        reason = LostReason.DEGENERATE
+    return IcpResult(
+        map_from_sensor=estimate,
+        scan_points=scan_points,
+        active_points=active,
+        mean_inlier_distance_m=mean_distance,
+        iterations=iterations,
+        converged=converged,
+        weak_constraint=float(weak),
+        weak_direction=np.array([np.cos(angle), np.sin(angle)]),
+        lost_reason=reason,
+    )
+
+
+def _lost(guess: FloatArray, scan_points: int, reason: LostReason) -> IcpResult:
+    return IcpResult(
+        map_from_sensor=guess.copy(),
+        scan_points=scan_points,
+        active_points=0,
+        mean_inlier_distance_m=float("nan"),
+        iterations=0,
+        converged=False,
+        weak_constraint=0.0,
+        weak_direction=np.array([1.0, 0.0]),
+        lost_reason=reason,
+    )
