@@ -33,7 +33,8 @@ class Phase(StrEnum):
     at_stop = "at_stop"  # verified at the next stop; robots board and leave
 
 
-# health values reported by elevator_adapters (AdapterHealth); these can take commands
+# health values reported by elevator_adapters (AdapterHealth) in which the device takes
+# commands (degraded: reconnecting, commands wait for the link up to their time-out)
 USABLE_HEALTH = frozenset({"connected", "degraded"})
 
 
@@ -102,7 +103,9 @@ class Car:
 
     @property
     def assignable(self) -> bool:
-        return self.usable and self.mode is Mode.normal
+        """New rides may be given to it: in normal mode, with a device that is connected now
+        (a device reconnecting still takes the commands of the rides it has)."""
+        return self.commandable and self.health == "connected" and self.mode is Mode.normal
 
     @property
     def floor(self) -> FloorEstimate:

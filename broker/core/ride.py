@@ -201,3 +201,33 @@ def replay(history: tuple[Transition, ...] | list[Transition]) -> RideState:
             raise IllegalTransition(ride_id="?", state=state, event=str(record.event))
         state = record.to_state
     return state
+
+
+class Instruction(StrEnum):
+    """What the ride's robot is to do now; the robot API sends it with every ride change."""
+
+    go_to_hall = "go_to_hall"  # drive to the car's outside waypoint and report at_hall
+    wait_at_hall = "wait_at_hall"  # a car is on its way; report the door you see
+    enter = "enter"  # the door is held: drive in and report entered
+    stay_in_car = "stay_in_car"  # ride on; report door closed/open; do not leave
+    exit = "exit"  # verified at the target, door held: drive out and report exited
+    done = "done"  # the ride is over (completed)
+    abort = "abort"  # the ride ended without completing (cancelled, failed, expired)
+
+
+def instruction(ride: Ride) -> Instruction:
+    match ride.state:
+        case RideState.requested | RideState.queued:
+            return Instruction.wait_at_hall if ride.robot_at_hall else Instruction.go_to_hall
+        case RideState.assigned | RideState.car_called:
+            return Instruction.wait_at_hall
+        case RideState.boarding:
+            return Instruction.enter
+        case RideState.riding:
+            return Instruction.stay_in_car
+        case RideState.arrived | RideState.alighting:
+            return Instruction.exit
+        case RideState.completed:
+            return Instruction.done
+        case _:
+            return Instruction.abort

@@ -72,6 +72,7 @@ def upgrade() -> None:
         sa.Column("footprint_m2", sa.Double(), nullable=False),
         sa.Column("failure_reason", sa.String(length=500), nullable=True),
         sa.Column("boarded_floor", sa.String(length=64), nullable=True),
+        sa.Column("robot_at_hall", sa.Boolean(), nullable=False),
         sa.Column("created_at", sa.DateTime(timezone=True), nullable=False),
         sa.Column("updated_at", sa.DateTime(timezone=True), nullable=False),
         sa.Column("version", sa.Integer(), nullable=False),

@@ -1,0 +1,59 @@
+"""Request and response bodies of the elevators API."""
+
+from __future__ import annotations
+
+from pydantic import BaseModel, ConfigDict, Field
+
+from broker.core.car import Mode
+from broker.rides.schemas import RideOut
+
+
+class ModeIn(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    mode: Mode
+    reason: str = Field(default="", max_length=300)
+
+
+class FloorEstimateOut(BaseModel):
+    value: str | None
+    confidence: float
+    source: str
+
+
+class CapacityOut(BaseModel):
+    robots: int | None
+    area_m2: float | None
+
+
+class StopOut(BaseModel):
+    floor: str
+    pickups: list[str]
+    dropoffs: list[str]
+
+
+class ElevatorOut(BaseModel):
+    id: str
+    floors: list[str]
+    mode: Mode
+    mode_reason: str | None
+    adapter: str = Field(description="tcp, mqtt or none")
+    health: str = Field(description="adapter health: connecting, connected, degraded, ...")
+    assignable: bool = Field(description="new rides may be given to this car now")
+    phase: str = Field(description="idle, travelling (to the next stop) or at_stop")
+    door: str
+    door_held: bool
+    holders: list[str] = Field(description="rides holding the door now")
+    floor: FloorEstimateOut
+    capacity: CapacityOut
+    riders: list[str]
+    plan: list[StopOut]
+
+
+class QueueOut(BaseModel):
+    elevator_id: str
+    plan: list[StopOut] = Field(description="the car's stops in order, with who boards and leaves")
+    rides: list[RideOut] = Field(description="the rides of the plan, in plan order")
+    waiting: list[RideOut] = Field(
+        description="rides without a car yet that this car could serve, in the order considered"
+    )

@@ -1,0 +1,144 @@
+"""Rides in the database: the core's `Ride` saved with its whole history, and read back.
+
+The dispatcher's clock is Unix time in seconds; rows store aware UTC datetimes.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from datetime import UTC, datetime
+
+from sqlalchemy import select
+from sqlalchemy.ext.asyncio import AsyncSession
+
+from broker.core.ride import TERMINAL, Ride, RideEvent, RideState, Transition
+from broker.rides.models import RideRow, RideTransitionRow
+
+
+def to_datetime(t: float) -> datetime:
+    return datetime.fromtimestamp(t, UTC)
+
+
+def to_seconds(when: datetime) -> float:
+    return when.timestamp()
+
+
+def _transition(row: RideTransitionRow) -> Transition:
+    return Transition(
+        seq=row.seq,
+        from_state=RideState(row.from_state) if row.from_state else None,
+        to_state=RideState(row.to_state),
+        event=RideEvent(row.event) if row.event else None,
+        at=to_seconds(row.at),
+        actor=row.actor,
+        cause=row.cause,
+        detail=dict(row.detail or {}),
+    )
+
+
+def row_to_ride(row: RideRow) -> Ride:
+    return Ride(
+        id=row.id,
+        robot_id=row.robot_id,
+        client_request_id=row.client_request_id,
+        origin=row.origin,
+        destination=row.destination,
+        footprint_m2=row.footprint_m2,
+        priority=row.priority,
+        requested_at=to_seconds(row.created_at),
+        state=RideState(row.state),
+        elevator_id=row.elevator_id,
+        target=row.target or row.destination,
+        robot_at_hall=row.robot_at_hall,
+        failure_reason=row.failure_reason,
+        history=tuple(_transition(t) for t in row.transitions),
+    )
+
+
+async def save_rides(session: AsyncSession, rides: Sequence[Ride]) -> None:
+    """Insert or update each ride and append the transitions the database does not have yet."""
+    for ride in rides:
+        row = await session.get(RideRow, ride.id)
+        if row is None:
+            row = RideRow(
+                id=ride.id,
+                robot_id=ride.robot_id,
+                client_request_id=ride.client_request_id,
+                origin=ride.origin,
+                destination=ride.destination,
+                footprint_m2=ride.footprint_m2,
+                priority=ride.priority,
+                created_at=to_datetime(ride.requested_at),
+                state=ride.state,
+                robot_at_hall=ride.robot_at_hall,
+            )
+            session.add(row)
+        row.state = ride.state
+        row.elevator_id = ride.elevator_id
+        row.target = ride.target if ride.target != ride.destination else None
+        row.robot_at_hall = ride.robot_at_hall
+        row.failure_reason = ride.failure_reason
+        row.updated_at = to_datetime(ride.history[-1].at)
+        for record in ride.history[len(row.transitions) :]:
+            row.transitions.append(
+                RideTransitionRow(
+                    seq=record.seq,
+                    from_state=record.from_state,
+                    to_state=record.to_state,
+                    event=record.event,
+                    cause=record.cause[:500],
+                    actor=record.actor,
+                    at=to_datetime(record.at),
+                    detail=record.detail,
+                )
+            )
+    await session.flush()
+
+
+async def get_ride(session: AsyncSession, ride_id: str) -> Ride | None:
+    row = await session.get(RideRow, ride_id)
+    return None if row is None else row_to_ride(row)
+
+
+async def find_by_request(
+    session: AsyncSession, *, robot_id: str, client_request_id: str
+) -> Ride | None:
+    row = await session.scalar(
+        select(RideRow).where(
+            RideRow.robot_id == robot_id, RideRow.client_request_id == client_request_id
+        )
+    )
+    return None if row is None else row_to_ride(row)
+
+
+async def active_rides(session: AsyncSession) -> list[Ride]:
+    rows = await session.scalars(
+        select(RideRow).where(RideRow.state.not_in([s.value for s in TERMINAL]))
+    )
+    return [row_to_ride(row) for row in rows]
+
+
+async def list_rides(
+    session: AsyncSession,
+    *,
+    robot_id: str | None = None,
+    elevator_id: str | None = None,
+    states: Sequence[RideState] = (),
+    active: bool | None = None,
+    limit: int = 100,
+    offset: int = 0,
+) -> list[Ride]:
+    query = select(RideRow).order_by(RideRow.created_at.desc(), RideRow.id)
+    if robot_id is not None:
+        query = query.where(RideRow.robot_id == robot_id)
+    if elevator_id is not None:
+        query = query.where(RideRow.elevator_id == elevator_id)
+    if states:
+        query = query.where(RideRow.state.in_([s.value for s in states]))
+    terminal = [s.value for s in TERMINAL]
+    if active is True:
+        query = query.where(RideRow.state.not_in(terminal))
+    elif active is False:
+        query = query.where(RideRow.state.in_(terminal))
+    rows = await session.scalars(query.limit(limit).offset(offset))
+    return [row_to_ride(row) for row in rows]

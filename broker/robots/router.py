@@ -1,0 +1,114 @@
+"""/api/v1/robots: register robots (and get their token), list them, heartbeat."""
+
+from __future__ import annotations
+
+from datetime import timedelta
+from typing import Annotated
+
+from fastapi import APIRouter, Depends, status
+from sqlalchemy import select
+from sqlalchemy.ext.asyncio import AsyncSession
+
+from broker.audit.service import record
+from broker.auth.dependencies import get_session, require_operator, require_robot_or_operator
+from broker.auth.service import Principal, authorize_robot, create_robot_credential
+from broker.db import utcnow
+from broker.engine import Engine
+from broker.errors import Conflict, NotFound
+from broker.rides.schemas import RideOut
+from broker.rides.service import to_datetime
+from broker.robots.models import RobotRow
+from broker.robots.schemas import HeartbeatOut, RobotCreate, RobotCreated, RobotOut
+from broker.state import get_engine
+
+router = APIRouter(prefix="/robots", tags=["robots"])
+
+Session = Annotated[AsyncSession, Depends(get_session)]
+Broker = Annotated[Engine, Depends(get_engine)]
+HEARTBEAT_WRITE_EVERY = timedelta(seconds=30)  # the lease is in memory; the row is bookkeeping
+
+
+def _out(row: RobotRow, engine: Engine) -> RobotOut:
+    lease = engine.dispatcher.leases.get(row.id)
+    active = next((r for r in engine.dispatcher.rides.values() if r.robot_id == row.id), None)
+    return RobotOut(
+        id=row.id,
+        name=row.name,
+        footprint_m2=row.footprint_m2,
+        registered_at=row.registered_at,
+        last_heartbeat_at=row.last_heartbeat_at,
+        lease_expires_at=to_datetime(lease) if lease else None,
+        active_ride=RideOut.of(active) if active else None,
+    )
+
+
+@router.post("", status_code=status.HTTP_201_CREATED, response_model=RobotCreated)
+async def register_robot(
+    body: RobotCreate,
+    session: Session,
+    engine: Broker,
+    principal: Annotated[Principal, Depends(require_operator("operator"))],
+) -> RobotCreated:
+    if await session.get(RobotRow, body.id) is not None:
+        raise Conflict(f"robot {body.id!r} is already registered")
+    _, token = await create_robot_credential(
+        session, robot_id=body.id, name=body.name, footprint_m2=body.footprint_m2
+    )
+    await record(
+        session,
+        actor=f"operator:{principal.subject}",
+        action="robot.register",
+        target=body.id,
+        detail={"footprint_m2": body.footprint_m2},
+    )
+    await session.commit()
+    row = await session.get(RobotRow, body.id)
+    assert row is not None
+    return RobotCreated(robot=_out(row, engine), token=token)
+
+
+@router.get("", response_model=list[RobotOut])
+async def list_robots(
+    session: Session,
+    engine: Broker,
+    _: Annotated[Principal, Depends(require_operator("viewer"))],
+) -> list[RobotOut]:
+    rows = await session.scalars(select(RobotRow).order_by(RobotRow.id))
+    return [_out(row, engine) for row in rows]
+
+
+@router.get("/{robot_id}", response_model=RobotOut)
+async def get_robot(
+    robot_id: str,
+    session: Session,
+    engine: Broker,
+    principal: Annotated[Principal, Depends(require_robot_or_operator("viewer"))],
+) -> RobotOut:
+    authorize_robot(principal, robot_id=robot_id, operator_role="viewer")
+    row = await session.get(RobotRow, robot_id)
+    if row is None:
+        raise NotFound("robot", robot_id)
+    return _out(row, engine)
+
+
+@router.post("/{robot_id}/heartbeat", response_model=HeartbeatOut)
+async def heartbeat(
+    robot_id: str,
+    session: Session,
+    engine: Broker,
+    principal: Annotated[Principal, Depends(require_robot_or_operator("admin"))],
+) -> HeartbeatOut:
+    authorize_robot(principal, robot_id=robot_id, operator_role="admin")
+    row = await session.get(RobotRow, robot_id)
+    if row is None:
+        raise NotFound("robot", robot_id)
+    await engine.step(lambda now: engine.dispatcher.heartbeat(robot_id=robot_id, now=now))
+    now = utcnow()
+    if row.last_heartbeat_at is None or now - row.last_heartbeat_at >= HEARTBEAT_WRITE_EVERY:
+        row.last_heartbeat_at = now
+        await session.commit()
+    out = _out(row, engine)
+    assert out.lease_expires_at is not None
+    return HeartbeatOut(
+        robot_id=robot_id, lease_expires_at=out.lease_expires_at, active_ride=out.active_ride
+    )

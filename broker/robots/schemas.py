@@ -1,0 +1,38 @@
+"""Request and response bodies of the robots API."""
+
+from __future__ import annotations
+
+from datetime import datetime
+
+from pydantic import BaseModel, ConfigDict, Field
+
+from broker.rides.schemas import RideOut
+
+
+class RobotCreate(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    id: str = Field(min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_.\-]+$")
+    name: str | None = Field(default=None, max_length=200)
+    footprint_m2: float = Field(default=0.5, gt=0, le=10, description="floor area in a car")
+
+
+class RobotOut(BaseModel):
+    id: str
+    name: str
+    footprint_m2: float
+    registered_at: datetime
+    last_heartbeat_at: datetime | None
+    lease_expires_at: datetime | None = None
+    active_ride: RideOut | None = None
+
+
+class RobotCreated(BaseModel):
+    robot: RobotOut
+    token: str = Field(description="the robot's bearer token, shown this once")
+
+
+class HeartbeatOut(BaseModel):
+    robot_id: str
+    lease_expires_at: datetime
+    active_ride: RideOut | None

@@ -1,0 +1,74 @@
+"""/api/v1/events: every state change as server-sent events.
+
+Each event is ``id: N``, ``event: ride|elevator``, ``data: <the ride or elevator as in the REST
+API>``. A comment line is sent every `KEEPALIVE_S` so proxies keep the stream open, and a
+``lagged`` event says how many events a slow client missed. Robots see only their own rides.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+from collections.abc import AsyncIterator
+from typing import Annotated
+
+from fastapi import APIRouter, Depends, Query, Request
+from fastapi.responses import StreamingResponse
+
+from broker.auth.dependencies import require_robot_or_operator
+from broker.auth.service import Principal
+from broker.events import Event, EventBus
+from broker.state import get_bus
+
+router = APIRouter(tags=["events"])
+KEEPALIVE_S = 15.0
+KINDS = ("ride", "elevator")
+
+
+def format_event(event: Event) -> str:
+    data = json.dumps(event.data, separators=(",", ":"))
+    return f"id: {event.id}\nevent: {event.kind}\ndata: {data}\n\n"
+
+
+@router.get(
+    "/events",
+    response_class=StreamingResponse,
+    responses={200: {"content": {"text/event-stream": {}}}},
+)
+async def events(
+    request: Request,
+    bus: Annotated[EventBus, Depends(get_bus)],
+    principal: Annotated[Principal, Depends(require_robot_or_operator("viewer"))],
+    kinds: Annotated[list[str] | None, Query(description="ride, elevator")] = None,
+) -> StreamingResponse:
+    wanted = set(kinds or KINDS) & set(KINDS)
+
+    def visible(event: Event) -> bool:
+        if event.kind not in wanted:
+            return False
+        return not principal.is_robot or (
+            event.kind == "ride" and event.data.get("robot_id") == principal.subject
+        )
+
+    async def stream() -> AsyncIterator[str]:
+        async with bus.subscribe() as subscription:
+            yield ": connected\n\n"
+            reported = 0
+            while not await request.is_disconnected():
+                try:
+                    event = await asyncio.wait_for(subscription.next(), KEEPALIVE_S)
+                except TimeoutError:
+                    yield ": keepalive\n\n"
+                    continue
+                if subscription.dropped > reported:
+                    missed = json.dumps({"dropped": subscription.dropped - reported})
+                    yield f"event: lagged\ndata: {missed}\n\n"
+                    reported = subscription.dropped
+                if visible(event):
+                    yield format_event(event)
+
+    return StreamingResponse(
+        stream(),
+        media_type="text/event-stream",
+        headers={"Cache-Control": "no-cache", "X-Accel-Buffering": "no"},
+    )

@@ -1,0 +1,112 @@
+"""A real broker for API tests: uvicorn on a free loopback port, a migrated database, and the
+emulated elevators of the site on their own free ports (real TCP all the way)."""
+
+from __future__ import annotations
+
+import asyncio
+from collections.abc import AsyncIterator
+from contextlib import asynccontextmanager
+from dataclasses import dataclass
+
+import httpx
+import uvicorn
+from fastapi import FastAPI
+
+from broker.app import create_app
+from broker.auth.service import create_credential, create_robot_credential
+from broker.config import DatabaseSettings, LeaseSettings, Settings, ZenohSettings
+from broker.db import create_engine, create_sessionmaker, upgrade_database
+from broker.site import Site, TcpAdapterSpec
+from elevator_adapters.base import AdapterOptions, open_adapter
+from elevator_adapters.emulator.runner import Emulator
+
+FAST_ADAPTER = AdapterOptions(
+    connect_timeout_s=1.0, command_timeout_s=1.0, unavailable_after_s=1.0, backoff_max_s=0.5
+)
+
+
+def site_on_ports(site: Site, emulator: Emulator) -> Site:
+    elevators = []
+    for spec in site.elevators:
+        if isinstance(spec.adapter, TcpAdapterSpec) and spec.id in emulator.cars:
+            adapter = spec.adapter.model_copy(update={"port": emulator.port(spec.id)})
+            spec = spec.model_copy(update={"adapter": adapter})
+        elevators.append(spec)
+    return site.model_copy(update={"elevators": elevators})
+
+
+@dataclass
+class Broker:
+    url: str
+    app: FastAPI
+    database_url: str
+    site: Site
+
+    def client(self, token: str | None = None) -> httpx.AsyncClient:
+        headers = {"Authorization": f"Bearer {token}"} if token else {}
+        return httpx.AsyncClient(base_url=self.url, headers=headers, timeout=10.0)
+
+
+async def make_token(database_url: str, *, role: str = "admin", robot: str | None = None) -> str:
+    engine = create_engine(database_url)
+    try:
+        async with create_sessionmaker(engine)() as session:
+            if robot is not None:
+                _, token = await create_robot_credential(session, robot_id=robot)
+            else:
+                _, token = await create_credential(
+                    session, kind="operator", subject=f"{role}-user", role=role
+                )
+            await session.commit()
+        return token
+    finally:
+        await engine.dispose()
+
+
+@asynccontextmanager
+async def running_broker(
+    database_url: str, site: Site, *, lease_ttl_s: float = 30.0, migrate: bool = True
+) -> AsyncIterator[Broker]:
+    if migrate:
+        await upgrade_database(database_url)
+    settings = Settings(
+        database=DatabaseSettings(url=database_url),
+        leases=LeaseSettings(ttl_s=lease_ttl_s),
+        zenoh=ZenohSettings(enabled=False),
+    )
+    app = create_app(
+        settings, site, adapter_factory=lambda spec: open_adapter(spec, options=FAST_ADAPTER)
+    )
+    server = uvicorn.Server(
+        uvicorn.Config(app, host="127.0.0.1", port=0, log_level="warning", lifespan="on")
+    )
+    task = asyncio.create_task(server.serve(), name="uvicorn")
+    while not server.started:
+        if task.done():
+            task.result()
+        await asyncio.sleep(0.01)
+    port = server.servers[0].sockets[0].getsockname()[1]
+    try:
+        yield Broker(f"http://127.0.0.1:{port}", app, database_url, site)
+    finally:
+        server.should_exit = True
+        await task
+
+
+@asynccontextmanager
+async def emulated_site(site: Site, **options) -> AsyncIterator[tuple[Emulator, Site]]:
+    async with Emulator(site, bind_port_override=0, **options) as emulator:
+        yield emulator, site_on_ports(site, emulator)
+
+
+async def wait_for(predicate, *, timeout: float = 10.0, every: float = 0.05):
+    """Poll an async predicate until it returns something truthy; fail after `timeout`."""
+    loop = asyncio.get_running_loop()
+    deadline = loop.time() + timeout
+    while True:
+        value = await predicate()
+        if value:
+            return value
+        if loop.time() > deadline:
+            raise AssertionError(f"condition not met within {timeout} s (last: {value!r})")
+        await asyncio.sleep(every)
