@@ -99,14 +99,14 @@ async def emulated_site(site: Site, **options) -> AsyncIterator[tuple[Emulator, 
         yield emulator, site_on_ports(site, emulator)
 
 
-async def wait_for(predicate, *, timeout: float = 10.0, every: float = 0.05):
-    """Poll an async predicate until it returns something truthy; fail after `timeout`."""
+async def wait_for(predicate, *, within_s: float = 10.0, every: float = 0.05):
+    """Poll an async predicate until it returns something truthy; fail after `within_s`."""
     loop = asyncio.get_running_loop()
-    deadline = loop.time() + timeout
+    deadline = loop.time() + within_s
     while True:
         value = await predicate()
         if value:
             return value
         if loop.time() > deadline:
-            raise AssertionError(f"condition not met within {timeout} s (last: {value!r})")
+            raise AssertionError(f"condition not met within {within_s} s (last: {value!r})")
         await asyncio.sleep(every)

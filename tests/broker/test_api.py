@@ -20,10 +20,12 @@ SITE = load_site(Path(__file__).resolve().parents[2] / "examples/paper-building/
 
 @pytest.fixture
 async def broker(empty_database_url):
-    async with emulated_site(SITE) as (emulator, site):
-        async with running_broker(empty_database_url, site) as running:
-            running.emulator = emulator
-            yield running
+    async with (
+        emulated_site(SITE) as (emulator, site),
+        running_broker(empty_database_url, site) as running,
+    ):
+        running.emulator = emulator
+        yield running
 
 
 @pytest.fixture

@@ -180,7 +180,7 @@ def test_fire_mode_lets_riders_out_at_the_next_floor_and_moves_waiting_rides() -
 
 def test_out_of_service_with_no_other_car_fails_waiting_rides_with_a_reason(paper_site) -> None:
     d = make_dispatcher(paper_site)
-    ride, _ = request(d)
+    request(d)
     effects = d.set_mode(
         elevator_id="E1", mode=Mode.out_of_service, reason="maintenance", actor="op", now=2.0
     )
@@ -284,27 +284,22 @@ def test_scheduler_invariants_under_finite_load(seed, policy, rides, people) -> 
     assert all(n <= capacity for n in world.max_aboard.values())
 
 
-def test_histories_replay_to_the_recorded_states() -> None:
-    _, d, world = run_world(5, policy="shared", rides=10, people=0.3)
-    seen = {}
-    for effects_ride in world.rides:
-        seen[effects_ride] = world.rides[effects_ride]
-    assert seen
-    # the world kept only states; replay the dispatcher's final histories through a new run
+def test_every_history_replays_to_its_recorded_state() -> None:
     site = make_site()
-    d2 = make_dispatcher(site)
-    w2 = World(site, d2, seed=5)
-    w2.heartbeats()
-    ride = w2.request("solo", "0", "4")
-    histories = []
-    original_apply = w2.apply
+    d = make_dispatcher(site)
+    world = World(site, d, seed=5, people_stop_p=0.3)
+    world.heartbeats()
+    changes: list = []
+    apply = world.apply
 
-    def apply(effects):
-        histories.extend(e.ride for e in effects if isinstance(e, RideChanged))
-        original_apply(effects)
+    def recording(effects):
+        changes.extend(e.ride for e in effects if isinstance(e, RideChanged))
+        apply(effects)
 
-    w2.apply = apply
-    w2.run_until(300.0)
-    last = [r for r in histories if r.id == ride.id][-1]
-    assert last.state is RideState.completed
-    assert replay(last.history) is last.state
+    world.apply = recording
+    for i, (o, t) in enumerate([("0", "4"), ("3", "1"), ("5", "2")]):
+        world.at(i * 3.0, lambda i=i, o=o, t=t: world.request(f"rb{i}", o, t))
+    world.run_until(600.0)
+    assert {r.state for r in changes} >= {RideState.queued, RideState.riding, RideState.completed}
+    for ride in changes:
+        assert replay(ride.history) is ride.state
