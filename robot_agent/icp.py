@@ -54,6 +54,7 @@ class IcpConfig:
     max_jump_rad: float = 0.5
     # effective number of points constraining the weakest translation direction
     min_weak_constraint: float = 15.0
+    min_weak_fraction: float = 0.03  # ... and as a fraction of the active points
     max_extrapolation: float = 10.0  # cap of an accelerated step, in last steps
 
 
@@ -209,7 +210,7 @@ def _assess(
         reason = LostReason.DIVERGED
     elif not converged:
         reason = LostReason.NOT_CONVERGED
-    elif weak < config.min_weak_constraint:
+    elif weak < max(config.min_weak_constraint, config.min_weak_fraction * active):
         reason = LostReason.DEGENERATE
     return IcpResult(
         map_from_sensor=estimate,

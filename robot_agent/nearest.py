@@ -80,7 +80,7 @@ class NearestPointGrid:
         return index, np.abs(self.points_c.take(index) - z)
 
 
-def map_normals(points: FloatArray, neighbours: int = 16) -> FloatArray:
+def map_normals(points: FloatArray, neighbours: int = 32) -> FloatArray:
     """Unit normals ``(K, 2)``: the minor axis of each point's `neighbours` nearest points."""
     k = min(neighbours, points.shape[0])
     if k < 3:
