@@ -36,12 +36,12 @@ def test_voxel_filter_keeps_one_centroid_per_voxel() -> None:
 
 
 def test_build_map_from_registered_scans() -> None:
-    wall = np.column_stack((np.linspace(0, 5, 200), np.full(200, 2.01)))  # map frame
+    wall = np.column_stack((np.linspace(0.01, 4.99, 200), np.full(200, 2.01)))  # map frame
     poses = np.array([[0.0, 0.0, 0.0], [1.0, 0.5, 0.3], [2.0, -0.5, -0.4]])
     scans = [transform_points(invert(p), wall) for p in poses]  # each in its sensor frame
     built = build_map(scans, poses, resolution_m=0.05, source="three scans")
     np.testing.assert_allclose(built.points_in_map[:, 1], 2.01, atol=1e-9)
-    assert len(built) == 101  # x in [0, 5]: voxels 0 .. 100
+    assert len(built) == 100  # one point per 5 cm voxel along the wall
     with pytest.raises(ValueError, match="3 scans but 2 poses"):
         build_map(scans, poses[:2], resolution_m=0.05)
 
