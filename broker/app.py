@@ -108,8 +108,13 @@ def create_app(
     return app
 
 
-def serve(settings: Settings, *, host: str, port: int) -> None:
-    """Run the broker with uvicorn until interrupted."""
+def serve(
+    settings: Settings, *, host: str, port: int, emulate: dict[str, float] | None = None
+) -> None:
+    """Run the broker with uvicorn until interrupted; with `emulate`, the site's elevators
+    run emulated in the same process (`elevator_adapters.emulator.Emulator` options)."""
+    import asyncio
+
     import uvicorn
 
     if settings.site_file is None:
@@ -118,4 +123,17 @@ def serve(settings: Settings, *, host: str, port: int) -> None:
     logging.basicConfig(
         level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s"
     )
-    uvicorn.run(create_app(settings, site), host=host, port=port, log_level="info")
+    server = uvicorn.Server(
+        uvicorn.Config(create_app(settings, site), host=host, port=port, log_level="info")
+    )
+    if emulate is None:
+        server.run()
+        return
+
+    async def main() -> None:
+        from elevator_adapters.emulator.runner import Emulator
+
+        async with Emulator(site, seed=1, **emulate):
+            await server.serve()
+
+    asyncio.run(main())

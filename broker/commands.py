@@ -57,6 +57,19 @@ def register(subparsers: Any) -> None:
     serve.add_argument("--site", metavar="FILE", type=Path, help="site file (or BROKER_SITE_FILE)")
     serve.add_argument("--host", default="127.0.0.1", help="address to listen on")
     serve.add_argument("--port", type=int, default=8000, help="port to listen on")
+    serve.add_argument(
+        "--emulate",
+        action="store_true",
+        help="also run the site's elevators emulated (car, people and button device) in this "
+        "process, on the adapters' addresses: a whole building on one machine",
+    )
+    serve.add_argument(
+        "--people-rate",
+        type=float,
+        default=1.0,
+        metavar="PER_MIN",
+        help="with --emulate: people calling each car per minute (default 1)",
+    )
     _database_option(serve)
     serve.set_defaults(func=_serve)
 
@@ -208,5 +221,6 @@ def _serve(args: argparse.Namespace) -> int:
 
     from broker import app  # lazily: the app pulls in FastAPI, zenoh and the whole broker
 
-    app.serve(settings, host=args.host, port=args.port)
+    emulate = {"people_rate": args.people_rate} if args.emulate else None
+    app.serve(settings, host=args.host, port=args.port, emulate=emulate)
     return 0
