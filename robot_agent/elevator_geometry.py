@@ -8,7 +8,8 @@ degrees (the robot's right when it faces the door). The sliding door opens from 
 (``-lateral``) jamb and its panel retracts to the right.
 
 Three detection rectangles split the door span in thirds (left, middle, right) and straddle
-the door plane; the occupancy area is the car shrunk by a margin from its walls.
+the door plane; the occupancy area is the car shrunk by a margin from its walls. The door zone
+spans the whole door: a robot may leave its points out of ICP (`robot_agent.icp.localise`).
 """
 
 from __future__ import annotations
@@ -37,9 +38,16 @@ class Rectangles:
 
     def counts(self, points_in_map: FloatArray) -> NDArray[np.int64]:
         """Points ``(N, 2)`` inside each rectangle: ``(R,)``."""
+        return self.inside(points_in_map).sum(axis=1)
+
+    def inside(self, points_in_map: FloatArray) -> NDArray[np.bool_]:
+        """Whether each point ``(N, 2)`` is inside each rectangle: ``(R, N)``."""
         local = (points_in_map[None, :, :] - self.centres[:, None, :]) @ self.axes.T  # (R,N,2)
-        inside = (np.abs(local) <= self.half_sizes[:, None, :]).all(axis=2)
-        return inside.sum(axis=1)
+        return (np.abs(local) <= self.half_sizes[:, None, :]).all(axis=2)
+
+    def inside_any(self, points_in_map: FloatArray) -> NDArray[np.bool_]:
+        """Whether each point ``(N, 2)`` is inside any of the rectangles: ``(N,)``."""
+        return self.inside(points_in_map).any(axis=0)
 
     def corners(self) -> FloatArray:
         """Corners ``(R, 4, 2)`` counter-clockwise, for plots."""
@@ -61,6 +69,7 @@ class ElevatorGeometry:
     door_rectangles: Rectangles  # 3: left, middle, right third
     car: Rectangles  # 1: the car's floor
     occupancy_area: Rectangles  # 1: the car shrunk by the margin
+    door_zone: Rectangles  # 1: the whole door span, jamb to jamb, as deep as the rectangles
 
     def door_segment(self, open_fraction: float) -> FloatArray | None:
         """The closed part of the door ``(2, 2)`` at `open_fraction` (0 closed .. 1 open)."""
@@ -124,4 +133,7 @@ def elevator_geometry(
         door_rectangles=Rectangles(rect_centres, axes, rect_halves),
         car=Rectangles(inside[None, :], axes, car_half),
         occupancy_area=Rectangles(inside[None, :], axes, car_half - car_margin_m),
+        door_zone=Rectangles(
+            door_centre[None, :], axes, np.array([[width / 2, rectangle_depth_m / 2]])
+        ),
     )

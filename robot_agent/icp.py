@@ -16,15 +16,17 @@ matched map normals leave a direction unconstrained, as in a long featureless co
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from enum import StrEnum
 
 import numpy as np
 from numpy.typing import NDArray
 
+from robot_agent.elevator_geometry import Rectangles
 from robot_agent.errors import ScanError
 from robot_agent.nearest import NearestPointGrid
-from robot_agent.se2 import wrap_angle
+from robot_agent.se2 import transform_points, wrap_angle
 
 __all__ = ["IcpConfig", "IcpResult", "LostReason", "localise"]
 
@@ -87,9 +89,13 @@ def localise(
     points_in_sensor: FloatArray,
     initial_map_from_sensor: FloatArray,
     config: IcpConfig = IcpConfig(),
+    *,
+    ignore: Sequence[Rectangles] = (),
 ) -> IcpResult:
     """Register scan points ``(L, 2)`` (sensor frame) to the map from a pose guess ``(3,)``.
 
+    `ignore`: map areas whose points (placed by the guess) are left out, such as the door zone
+    of the elevator the robot faces: a moving door then cannot pull the pose at all.
     Raises `ScanError` for malformed input (shapes, non-finite points or guess); a well formed
     scan that cannot be localised gives a result with `lost_reason` set.
     """
@@ -99,7 +105,12 @@ def localise(
         raise ScanError(f"scan points must have shape (L, 2), got {points.shape}")
     if guess.shape != (3,) or not np.isfinite(guess).all():
         raise ScanError(f"the initial pose must be 3 finite numbers, got {guess}")
-    scan = np.ascontiguousarray(points[np.isfinite(points).all(axis=1)]).view(np.complex128)[:, 0]
+    points = points[np.isfinite(points).all(axis=1)]
+    if ignore and points.shape[0]:
+        placed = transform_points(guess, points)
+        inside = np.any([zone.inside_any(placed) for zone in ignore], axis=0)
+        points = points[~inside]
+    scan = np.ascontiguousarray(points).view(np.complex128)[:, 0]
     if scan.shape[0] < 3:
         return _lost(guess, scan.shape[0], LostReason.NO_VALID_POINTS)
 

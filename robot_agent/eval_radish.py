@@ -1,0 +1,120 @@
+"""A real-data check on a Radish CARMEN log (the Intel Research Lab, pose-corrected).
+
+The map is built from the even-numbered scans at their corrected poses; the odd-numbered scans,
+which are not in the map, are localised by ICP from their corrected poses perturbed by seeded
+noise, and the result is compared with the corrected pose. The corrected poses are a SLAM
+result, not survey ground truth: the "error" is the disagreement with that SLAM solution.
+"""
+
+from __future__ import annotations
+
+import time
+from collections import Counter
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+
+from robot_agent.icp import IcpConfig, localise
+from robot_agent.nearest import build_nearest_grid
+from robot_agent.pointmap import PointMap, build_map
+from robot_agent.radish import read_carmen_log
+from robot_agent.scan import points_in_sensor
+from robot_agent.se2 import wrap_angle
+
+__all__ = ["RadishEvaluation", "radish_summary", "run_radish_evaluation"]
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class RadishEvaluation:
+    """Per localised scan ``(S,)``: errors against the corrected pose, outcome, effort."""
+
+    point_map: PointMap
+    reference: FloatArray  # (S, 3) corrected poses
+    estimate: FloatArray  # (S, 3)
+    position_error_m: FloatArray
+    heading_error_rad: FloatArray
+    ok: NDArray[np.bool_]
+    reasons: Counter[str]
+    active_fraction: FloatArray
+    iterations: NDArray[np.int64]
+    seconds: FloatArray
+    perturbation: tuple[float, float]  # (m, rad), standard deviations of the initial guess
+
+
+def run_radish_evaluation(
+    log_path: str | Path,
+    *,
+    scans: int | None = None,
+    seed: int = 0,
+    perturbation_m: float = 0.1,
+    perturbation_rad: float = np.deg2rad(2.0),
+    map_resolution_m: float = 0.05,
+    cell_m: float = 0.02,
+    config: IcpConfig = IcpConfig(),  # noqa: B008 (frozen)
+) -> RadishEvaluation:
+    """Localise up to `scans` odd-numbered scans (evenly spread; all when None)."""
+    log = read_carmen_log(log_path)
+    clouds = [points_in_sensor(r, log.spec) for r in log.ranges]
+    even = np.arange(0, len(log), 2)
+    point_map = build_map(
+        [clouds[i] for i in even],
+        log.map_from_laser[even],
+        resolution_m=map_resolution_m,
+        source=f"{Path(log_path).name}: {even.shape[0]} even-numbered scans at corrected poses",
+    )
+    grid = build_nearest_grid(point_map, cell_m=cell_m)
+    odd = np.arange(1, len(log), 2)
+    if scans is not None and scans < odd.shape[0]:
+        odd = odd[np.linspace(0, odd.shape[0] - 1, scans).round().astype(int)]
+    rng = np.random.default_rng(seed)
+    noise = rng.normal(size=(odd.shape[0], 3)) * [perturbation_m, perturbation_m, perturbation_rad]
+    estimates, ok, active, iterations, seconds = [], [], [], [], []
+    reasons: Counter[str] = Counter()
+    for i, offset in zip(odd, noise, strict=True):  # one ICP per scan
+        start = time.perf_counter()
+        result = localise(grid, clouds[i], log.map_from_laser[i] + offset, config)
+        seconds.append(time.perf_counter() - start)
+        estimates.append(result.map_from_sensor)
+        ok.append(result.ok)
+        reasons[result.lost_reason.value if result.lost_reason else "ok"] += 1
+        active.append(result.active_points / max(1, result.scan_points))
+        iterations.append(result.iterations)
+    estimate = np.array(estimates)
+    reference = log.map_from_laser[odd]
+    return RadishEvaluation(
+        point_map=point_map,
+        reference=reference,
+        estimate=estimate,
+        position_error_m=np.hypot(*(estimate[:, :2] - reference[:, :2]).T),
+        heading_error_rad=np.abs(wrap_angle(estimate[:, 2] - reference[:, 2])),
+        ok=np.array(ok),
+        reasons=reasons,
+        active_fraction=np.array(active),
+        iterations=np.array(iterations),
+        seconds=np.array(seconds),
+        perturbation=(perturbation_m, perturbation_rad),
+    )
+
+
+def radish_summary(evaluation: RadishEvaluation) -> dict[str, float]:
+    e = evaluation
+    ok = e.ok
+    pos_mm, head_deg = e.position_error_m * 1000, np.rad2deg(e.heading_error_rad)
+    out = {
+        "scans": float(ok.shape[0]),
+        "map_points": float(len(e.point_map)),
+        "ok_fraction": float(ok.mean()),
+        "median_ms": float(np.median(e.seconds) * 1000),
+    }
+    for name, values in (("position_mm", pos_mm), ("heading_deg", head_deg)):
+        for label, sel in (("ok", ok), ("all", np.ones_like(ok))):
+            v = values[sel]
+            if v.size:
+                out[f"{name}_{label}_median"] = float(np.median(v))
+                out[f"{name}_{label}_p90"] = float(np.percentile(v, 90))
+                out[f"{name}_{label}_max"] = float(v.max())
+    return out
