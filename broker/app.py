@@ -8,6 +8,7 @@ built at import time.
 from __future__ import annotations
 
 import logging
+import time
 from collections.abc import AsyncIterator, Callable, Mapping
 from contextlib import asynccontextmanager
 
@@ -39,7 +40,10 @@ def create_app(
     *,
     adapter_factory: AdapterFactory | None = None,
     store: LiveStore | None = None,
+    clock: Callable[[], float] = time.time,
 ) -> FastAPI:
+    """The broker's app. `clock` is the dispatcher's time in seconds (a faster one for runs
+    against an emulator running faster than real time)."""
     factory = adapter_factory or (lambda spec: open_adapter(spec, options=AdapterOptions()))
 
     @asynccontextmanager
@@ -58,6 +62,7 @@ def create_app(
             bus=bus,
             store=live,
             adapters=adapters,
+            clock=clock,
         )
         app.state.sessionmaker = sessionmaker
         app.state.bus = bus

@@ -30,9 +30,16 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from hypothesis import settings as hypothesis_settings
 from sqlalchemy.ext.asyncio import AsyncConnection, AsyncEngine, AsyncSession, async_sessionmaker
 
 from broker.db import create_engine, upgrade_database
+
+# property tests draw the same examples on every run (randomness is seeded); set
+# HYPOTHESIS_PROFILE=explore to search afresh
+hypothesis_settings.register_profile("seeded", derandomize=True, print_blob=True)
+hypothesis_settings.register_profile("explore", print_blob=True)
+hypothesis_settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "seeded"))
 
 POSTGRES_ADMIN_DSN = os.environ.get(
     "BROKER_TEST_POSTGRES_ADMIN_URL", "postgresql://postgres@127.0.0.1:5432/postgres"

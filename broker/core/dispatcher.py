@@ -51,7 +51,7 @@ from broker.core.errors import (
 )
 from broker.core.floors import Displacement, Feedback, Sighting, arrived
 from broker.core.holds import HoldCaps
-from broker.core.planner import Load, Stop, insert_ride, remove_ride
+from broker.core.planner import Load, Stop, fits, insert_ride, remove_ride
 from broker.core.ride import Ride, RideEvent, RideState, advance, new_ride
 from broker.site import Site
 
@@ -194,6 +194,7 @@ class Dispatcher:
                     self._end(ride, RideEvent.fail, now, actor=robot_id, cause=reason)
                 else:
                     self._end(ride, RideEvent.complete, now, actor=robot_id, cause="robot out")
+                self._board_pickups(car, now)
                 self._finish_stop_if_done(car, now)
             case Progress.crowded:
                 if ride.state not in (RideState.car_called, RideState.boarding):
@@ -398,7 +399,7 @@ class Dispatcher:
                 elevator_id=car.id,
             )
             if car.phase is Phase.at_stop and ride.id in car.plan[0].pickups:
-                self._board(car, self.rides[ride.id], now)  # it joins the stop in progress
+                self._board_pickups(car, now)  # it joins the stop in progress
 
     def _insertion(self, car: Car, ride: Ride, now: float):
         aboard = {
@@ -516,12 +517,24 @@ class Dispatcher:
                 ride = self._event(ride, RideEvent.arrive, now, cause=f"verified at floor {floor}")
                 self._hold(car, ride, now)
                 self._event(ride, RideEvent.alight, now, cause="door held: leave the car")
-        for ride_id in stop.pickups:
-            ride = self.rides.get(ride_id)
-            if ride is not None:
-                self._board(car, ride, now)
+        self._board_pickups(car, now)
         self._out.append(CarChanged(car.id))
         self._finish_stop_if_done(car, now)
+
+    def _board_pickups(self, car: Car, now: float) -> None:
+        """Tell the robots waiting at this stop to enter, as far as the car has room: those
+        leaving here go out first."""
+        if car.phase is not Phase.at_stop or not car.plan:
+            return
+        inside = (RideState.boarding, RideState.riding, RideState.arrived, RideState.alighting)
+        aboard = {r.id: r.footprint_m2 for r in self._riders(car, states=inside)}
+        for ride_id in car.plan[0].pickups:
+            ride = self.rides.get(ride_id)
+            if ride is None or ride.state not in (RideState.assigned, RideState.car_called):
+                continue
+            if fits(car.profile, {**aboard, ride.id: ride.footprint_m2}):
+                self._board(car, ride, now)
+                aboard[ride.id] = ride.footprint_m2
 
     def _board(self, car: Car, ride: Ride, now: float) -> None:
         if ride.state is RideState.assigned:

@@ -65,7 +65,12 @@ async def make_token(database_url: str, *, role: str = "admin", robot: str | Non
 
 @asynccontextmanager
 async def running_broker(
-    database_url: str, site: Site, *, lease_ttl_s: float = 30.0, migrate: bool = True
+    database_url: str,
+    site: Site,
+    *,
+    lease_ttl_s: float = 30.0,
+    migrate: bool = True,
+    speedup: float = 1.0,
 ) -> AsyncIterator[Broker]:
     if migrate:
         await upgrade_database(database_url)
