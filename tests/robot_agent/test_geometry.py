@@ -31,20 +31,28 @@ def _free_space(geometry: FloorGeometry) -> tuple[np.ndarray, np.ndarray, np.nda
     """Cells where a robot of ROBOT_RADIUS_M fits (glass is a wall for it), labelled."""
     walls = np.concatenate((geometry.walls, geometry.glass))
     lo, hi = walls.reshape(-1, 2).min(0) - 1, walls.reshape(-1, 2).max(0) + 1
-    xs, ys = np.arange(lo[0], hi[0], CELL_M), np.arange(lo[1], hi[1], CELL_M)
-    centres = np.stack(np.meshgrid(xs, ys, indexing="ij"), -1).reshape(-1, 2)
-    free = (_segment_distance(centres, walls) > ROBOT_RADIUS_M).reshape(xs.size, ys.size)
-    labels, _ = ndimage.label(free)
-    return labels, lo, xs
+    shape = tuple(np.ceil((hi - lo) / CELL_M).astype(int))
+    t = np.linspace(0.0, 1.0, 400)[None, :, None]  # 400 samples per segment (<= 3 cm apart)
+    samples = (walls[:, None, 0] + t * (walls[:, None, 1] - walls[:, None, 0])).reshape(-1, 2)
+    occupied = np.zeros(shape, dtype=bool)
+    occupied[tuple(((samples - lo) / CELL_M).astype(int).T)] = True
+    clearance = ndimage.distance_transform_edt(~occupied) * CELL_M
+    labels, _ = ndimage.label(clearance > ROBOT_RADIUS_M + CELL_M)
+    return labels, lo, np.empty(0)
 
 
 def test_waypoints_are_free_and_reachable(site: Site) -> None:
+    free_space = {}
     for floor in site.floors:
         scene = floor_scene(site, floor.name)  # elevator doors open: not walls
         walls = np.concatenate((scene.geometry.walls, scene.geometry.glass))
-        labels, lo, _ = _free_space(scene.geometry)
+        if floor.geometry not in free_space:  # floors sharing a geometry file share the grid
+            free_space[floor.geometry] = _free_space(scene.geometry)
+        labels, lo, _ = free_space[floor.geometry]
         corridor = labels[tuple(((np.array([1.5, 1.5]) - lo) / CELL_M).astype(int))]
         assert corridor > 0
+        behind_the_north_wall = tuple(((np.array([5.0, 5.0]) - lo) / CELL_M).astype(int))
+        assert labels[behind_the_north_wall] != corridor  # the check can fail
         for name, wp in floor.waypoints.items():
             xy = np.array([wp.x, wp.y])
             assert _segment_distance(xy[None], walls)[0] > ROBOT_RADIUS_M, (floor.name, name)
