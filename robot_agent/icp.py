@@ -137,7 +137,7 @@ def localise(
         p_sum, r_sum = p.sum(), r.sum()
         spread = np.vdot(p, p).real - abs(p_sum) ** 2 / n  # sum |p_j - p_mean|^2
         h = spread + np.vdot(p, r) - np.conj(p_sum) * r_sum / n
-        step_rot = h / abs(h)
+        step_rot = h / abs(h) if h != 0 else 1.0 + 0j
         step_trans = (p_sum + r_sum) / n - step_rot * p_sum / n  # q_mean - R' p_mean
         rot, new_trans = step_rot * rot, step_rot * trans + step_trans
         change = (new_trans - trans, float(np.angle(step_rot)))
