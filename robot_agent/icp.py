@@ -16,6 +16,8 @@ matched map normals leave a direction unconstrained, as in a long featureless co
 
 from __future__ import annotations
 
+import cmath
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from enum import StrEnum
@@ -114,7 +116,7 @@ def localise(
     if scan.shape[0] < 3:
         return _lost(guess, scan.shape[0], LostReason.NO_VALID_POINTS)
 
-    rot = np.exp(1j * guess[2])  # R as e^{i theta}
+    rot = cmath.exp(1j * float(guess[2]))  # R as e^{i theta}
     trans = complex(guess[0], guess[1])  # t
     gate = config.max_correspondence_m
     previous: tuple[complex, float] | None = None  # last parameter change, for extrapolation
@@ -134,13 +136,14 @@ def localise(
             break
         # (R', t') = argmin sum w_ij |r_i - (R' p_j + t')|^2, closed form (2D Kabsch):
         # R' = arg of sum conj(p_j - p_mean) (q_j - q_mean) with q_j = p_j + r_j
-        p_sum, r_sum = p.sum(), r.sum()
+        # (scalars as Python complex: numpy scalar arithmetic costs more than the arrays here)
+        p_sum, r_sum = complex(p.sum()), complex(r.sum())
         spread = np.vdot(p, p).real - abs(p_sum) ** 2 / n  # sum |p_j - p_mean|^2
-        h = spread + np.vdot(p, r) - np.conj(p_sum) * r_sum / n
+        h = spread + complex(np.vdot(p, r)) - p_sum.conjugate() * r_sum / n
         step_rot = h / abs(h) if h != 0 else 1.0 + 0j
         step_trans = (p_sum + r_sum) / n - step_rot * p_sum / n  # q_mean - R' p_mean
         rot, new_trans = step_rot * rot, step_rot * trans + step_trans
-        change = (new_trans - trans, float(np.angle(step_rot)))
+        change = (new_trans - trans, cmath.phase(step_rot))
         trans = new_trans
         if abs(change[0]) < config.tolerance_m and abs(change[1]) < config.tolerance_rad:
             if gate <= config.final_correspondence_m:
@@ -153,7 +156,7 @@ def localise(
         gain = _extrapolation_gain(previous, change, config.max_extrapolation)
         if gain > 0:
             trans += gain * change[0]
-            rot *= np.exp(1j * gain * change[1])
+            rot *= cmath.exp(1j * gain * change[1])
             previous = None
         else:
             previous = change
@@ -179,10 +182,10 @@ def _extrapolation_gain(
     shrinking by ``rho``; 0 when they are not. Rotation counts as its arc at 1 m."""
     if previous is None:
         return 0.0
-    a = np.array([previous[0].real, previous[0].imag, previous[1]])
-    b = np.array([change[0].real, change[0].imag, change[1]])
-    norm_a, norm_b = float(np.linalg.norm(a)), float(np.linalg.norm(b))
-    if norm_a == 0 or norm_b == 0 or float(a @ b) < 0.95 * norm_a * norm_b:
+    (a, a_rad), (b, b_rad) = previous, change
+    norm_a, norm_b = math.hypot(abs(a), a_rad), math.hypot(abs(b), b_rad)
+    dot = a.real * b.real + a.imag * b.imag + a_rad * b_rad
+    if norm_a == 0 or norm_b == 0 or dot < 0.95 * norm_a * norm_b:
         return 0.0
     rho = norm_b / norm_a
     return min(rho / (1.0 - rho), limit) if rho < 1.0 else 0.0
