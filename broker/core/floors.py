@@ -86,6 +86,8 @@ class FloorEstimator:
     closed_at: float | None = None
     _before_trip: dict[str, float] = field(default_factory=dict)
     _pending: Displacement | None = None
+    # the last trip, while the belief comes from it: (start belief, elapsed s, floors asked)
+    _trip: tuple[dict[str, float], float, frozenset[str]] | None = None
     _learned: int = 0
 
     def __post_init__(self) -> None:
@@ -105,8 +107,9 @@ class FloorEstimator:
             case Displacement():
                 if self.closed_at is not None:  # the trip is not over: weigh it at the stop
                     self._pending = evidence
-                else:
-                    self._displacement(evidence)
+                elif self._trip is not None:  # about the trip that just ended: weigh it again
+                    self._weigh_trip(evidence)
+                # else: a certain observation came since; the displacement is of no trip now
         return self.estimate()
 
     def door_closed(self, now: float) -> None:
@@ -119,28 +122,36 @@ class FloorEstimator:
         """The door opened again; `asked` are the floors the broker has pressed."""
         if self.closed_at is None:  # it never closed: the car has not moved
             return self.estimate()
-        elapsed = now - self.closed_at
+        self._trip = (dict(self._before_trip), now - self.closed_at, asked)
         self.closed_at = None
-        start = self._before_trip
+        self._weigh_trip(self._pending)
+        self._pending = None
+        return self.estimate()
+
+    def _weigh_trip(self, displacement: Displacement | None) -> None:
+        """The belief after the last trip: every (from j, to k) pair weighed jointly by where
+        the car was, where it was asked to go, the time it took and, if measured, how far it
+        went up or down."""
+        assert self._trip is not None
+        start, elapsed, asked = self._trip
         index = {f: i for i, f in enumerate(self.floors)}
         posterior: dict[str, float] = {}
         for k in self.floors:
             total = 0.0
             for j, p_j in start.items():
-                if p_j < 1e-9:
+                if p_j < 1e-12:
                     continue
-                total += (
-                    p_j
-                    * self._prior(index[j], index[k], asked, index)
-                    * self._likelihood(elapsed, index[j], index[k])
-                )
+                weight = p_j * self._prior(index[j], index[k], asked, index)
+                weight *= self._likelihood(elapsed, index[j], index[k])
+                if displacement is not None:
+                    rise = self.elevations[index[k]] - self.elevations[index[j]]
+                    weight *= math.exp(
+                        -0.5 * ((rise - displacement.metres) / displacement.sigma_m) ** 2
+                    )
+                total += weight
             posterior[k] = total
         self._normalise(posterior, fallback=start)
-        self.source = "kinematic"
-        if self._pending is not None:
-            self._displacement(self._pending)
-            self._pending = None
-        return self.estimate()
+        self.source = "kinematic" if displacement is None else "displacement"
 
     def learn(self, *, from_floor: str, to_floor: str, elapsed: float) -> None:
         """Refine start delay and spread from a trip whose both ends were verified."""
@@ -178,28 +189,13 @@ class FloorEstimator:
         z = (elapsed - expected) / sigma
         return math.exp(-0.5 * z * z) / sigma
 
-    def _displacement(self, evidence: Displacement) -> None:
-        """Weigh the stop's belief by how well each floor explains the measured displacement
-        from where the trip started."""
-        start = self._before_trip or self.belief
-        elevation = dict(zip(self.floors, self.elevations, strict=True))
-        posterior = {}
-        for k in self.floors:
-            posterior[k] = self.belief[k] * sum(
-                p
-                * math.exp(
-                    -0.5 * ((elevation[k] - elevation[j] - evidence.metres) / evidence.sigma_m) ** 2
-                )
-                for j, p in start.items()
-            )
-        self._normalise(posterior, fallback=self.belief)
-        self.source = "displacement"
-
     def _set_certain(self, floor: str, source: str) -> None:
         rest = (1.0 - _CERTAIN) / max(1, len(self.floors) - 1)
         self.belief = {f: (_CERTAIN if f == floor else rest) for f in self.floors}
         self.source = source
         self._before_trip = dict(self.belief)
+        self._pending, self._trip = None, None
+        self.closed_at = None
 
     def _normalise(self, posterior: dict[str, float], *, fallback: dict[str, float]) -> None:
         total = sum(posterior.values())

@@ -121,3 +121,15 @@ def test_a_verified_floor_is_the_true_floor(start: str, stop: str, jitter: float
         estimate = trip(e2, closed=0.0, elapsed=elapsed, asked={target})
         if arrived(estimate, target, threshold=0.99):
             assert target == stop
+
+
+def test_a_displacement_after_a_sighting_does_not_move_a_certain_floor() -> None:
+    """The car stops where another robot waits: its sighting fixes the floor; the riding
+    robot's displacement of the trip that just ended must not be applied on top of it."""
+    e = estimator()
+    e.observe(Sighting("3"))
+    e.door_closed(0.0)
+    e.observe(Sighting("2"))  # the hall robot on floor 2 sees the door open
+    estimate = e.observe(Displacement(-3.5))
+    assert estimate.value == "2"
+    assert estimate.confidence >= 0.999
