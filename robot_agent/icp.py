@@ -126,9 +126,8 @@ def localise(
     inlier = distance = np.empty(0)
     for iteration in range(1, config.max_iterations + 1):  # noqa: B007 (reported below)
         scan_in_map = rot * scan + trans  # R d_j + t
-        index = grid.closest(scan_in_map)  # r_i closest to R d_j + t
-        residual = grid.points_c.take(index) - scan_in_map  # r_i - (R d_j + t)
-        distance = np.abs(residual)
+        # r_i closest to R d_j + t, the residual r_i - (R d_j + t) and its length
+        index, residual, distance = grid.closest(scan_in_map)
         inlier = distance < gate  # w_ij = 1; 0 for outliers
         p, r = scan_in_map[inlier], residual[inlier]
         n = p.shape[0]

@@ -61,23 +61,30 @@ class NearestPointGrid:
         object.__setattr__(self, "neighbours", neighbours)
         object.__setattr__(self, "corner_offset", -self.origin_c / self.cell_m - (0.5 + 0.5j))
 
-    def closest(self, points_c: NDArray[np.complex128]) -> NDArray[np.intp]:
-        """Index ``(N,)`` of the map point closest to each point ``(N,)`` (``x + iy``), checked
-        among the stored points of the 2 x 2 cells whose centres surround it: slower than
-        a single cell's point, and as close as an exact search in 997 cases of 1000 (measured)."""
+    def closest(
+        self, points_c: NDArray[np.complex128]
+    ) -> tuple[NDArray[np.intp], NDArray[np.complex128], FloatArray]:
+        """The map point closest to each point ``(N,)`` given as ``x + iy``: its index ``(N,)``,
+        the residual ``map point - point`` ``(N,)`` (complex) and the distance ``(N,)``.
+
+        Checked among the stored points of the 2 x 2 cells whose centres surround the query
+        (as close as an exact search for 997 points in 1000, measured on the example floor).
+        A point off the grid lands on a wrong cell (``clip``), whose point is a real map point
+        or the sentinel: either way farther than the margin, so never a match.
+        """
         uv = (points_c * (1.0 / self.cell_m) + self.corner_offset).view(np.float64)
         ij = uv.astype(np.intp)
         corner = ij[0::2] * self.shape[1] + ij[1::2]  # (N,) lower-left of the 2 x 2 cells
         candidates = self.nearest.take(corner[:, None] + self.neighbours, mode="clip")  # (N, 4)
-        diff = self.points_c.take(candidates) - points_c[:, None]  # (N, 4)
-        best = (diff.real * diff.real + diff.imag * diff.imag).argmin(axis=1)
-        return candidates[np.arange(best.shape[0]), best].astype(np.intp)
+        residuals = self.points_c.take(candidates) - points_c[:, None]  # (N, 4)
+        distances = np.abs(residuals)
+        best = (np.arange(points_c.shape[0]), distances.argmin(axis=1))
+        return candidates[best].astype(np.intp), residuals[best], distances[best]
 
     def query(self, points_in_map: FloatArray) -> tuple[NDArray[np.intp], FloatArray]:
         """Index ``(N,)`` of the closest map point of points ``(N, 2)``, and the distance."""
-        z = points_in_map[:, 0] + 1j * points_in_map[:, 1]
-        index = self.closest(z)
-        return index, np.abs(self.points_c.take(index) - z)
+        index, _, distance = self.closest(points_in_map[:, 0] + 1j * points_in_map[:, 1])
+        return index, distance
 
 
 def map_normals(points: FloatArray, neighbours: int = 32) -> FloatArray:
