@@ -53,7 +53,7 @@ def register(subparsers: Any) -> None:
     _database_option(revoke)
     revoke.set_defaults(func=_token_revoke)
 
-    serve = subparsers.add_parser("serve", help="run the broker (REST, SSE, zenoh)")
+    serve = subparsers.add_parser("serve", help="run the broker (REST API and event stream)")
     serve.add_argument("--site", metavar="FILE", type=Path, help="site file (or BROKER_SITE_FILE)")
     serve.add_argument("--host", default="127.0.0.1", help="address to listen on")
     serve.add_argument("--port", type=int, default=8000, help="port to listen on")
@@ -144,7 +144,10 @@ def _token_create(args: argparse.Namespace) -> int:
 
     async def create(session: AsyncSession) -> tuple[int, str]:
         if args.robot is not None:
-            row, token = await auth.create_robot_credential(session, robot_id=args.robot)
+            try:
+                row, token = await auth.create_robot_credential(session, robot_id=args.robot)
+            except ValueError as exc:
+                raise CommandError(str(exc)) from exc
         else:
             row, token = await auth.create_credential(
                 session, kind="operator", subject=args.operator, role=args.role
@@ -219,7 +222,7 @@ def _serve(args: argparse.Namespace) -> int:
     settings = settings.model_copy(update=update)
     _run(upgrade_database(settings.database.url))
 
-    from broker import app  # lazily: the app pulls in FastAPI, zenoh and the whole broker
+    from broker import app  # lazily: the app pulls in FastAPI and the whole broker
 
     emulate = {"people_rate": args.people_rate} if args.emulate else None
     app.serve(settings, host=args.host, port=args.port, emulate=emulate)

@@ -25,12 +25,6 @@ class DatabaseSettings(BaseModel):
     echo: bool = False
 
 
-class RedisSettings(BaseModel):
-    url: str | None = Field(
-        default=None, description="redis://host:port/db to share live state between replicas"
-    )
-
-
 class SchedulerSettings(BaseModel):
     policy: Literal["shared", "fcfs_exclusive"] = "shared"
     ageing_per_s: float = Field(
@@ -50,27 +44,16 @@ class LeaseSettings(BaseModel):
     ttl_s: float = Field(default=10.0, gt=0.5, le=300, description="heartbeat lease of a robot")
 
 
-class ZenohSettings(BaseModel):
-    enabled: bool = True
-    mode: Literal["peer", "client", "router"] = "peer"
-    connect: list[str] = Field(default_factory=list, description="zenoh endpoints to connect to")
-    listen: list[str] = Field(default_factory=list, description="zenoh endpoints to listen on")
-    prefix: str = Field(default="fleet", description="key prefix of the robot API")
-
-
 class Settings(BaseSettings):
     model_config = SettingsConfigDict(
         env_prefix="BROKER_", env_nested_delimiter="__", extra="ignore"
     )
 
     site_file: Path | None = None
-    data_dir: Path = DEFAULT_DATA_DIR
     database: DatabaseSettings = Field(default_factory=DatabaseSettings)
-    redis: RedisSettings = Field(default_factory=RedisSettings)
     scheduler: SchedulerSettings = Field(default_factory=SchedulerSettings)
     holds: HoldSettings = Field(default_factory=HoldSettings)
     leases: LeaseSettings = Field(default_factory=LeaseSettings)
-    zenoh: ZenohSettings = Field(default_factory=ZenohSettings)
 
 
 @lru_cache

@@ -30,6 +30,8 @@ _DOMAIN_STATUS: list[tuple[type[domain.DomainError], int, str]] = [
     (domain.NotRideOwner, 403, "not_ride_owner"),
     (domain.UnknownFloor, 422, "unknown_floor"),
     (domain.NoCarServes, 422, "no_car_serves"),
+    (domain.SameFloor, 422, "same_floor"),
+    (domain.NoCarInService, 409, "no_car_in_service"),
 ]
 
 
@@ -48,7 +50,7 @@ class InvalidInput(domain.DomainError):
     """A request that is well-formed but incomplete or contradictory (HTTP 422)."""
 
     def __init__(self, field: str, message: str) -> None:
-        super().__init__(f"{field}: {message}")
+        super().__init__(message)
         self.field = field
 
 
@@ -71,7 +73,8 @@ def install(app: FastAPI) -> None:
             return JSONResponse(error_body("not_found", str(exc)), 404)
         if isinstance(exc, InvalidInput):
             fields = [{"loc": ["body", exc.field], "field": exc.field, "message": str(exc)}]
-            return JSONResponse(error_body("invalid_request", str(exc), fields=fields), 422)
+            summary = f"{exc.field}: {exc}"
+            return JSONResponse(error_body("invalid_request", summary, fields=fields), 422)
         for kind, status, code in _DOMAIN_STATUS:
             if isinstance(exc, kind):
                 extra = {"state": exc.state} if isinstance(exc, domain.IllegalTransition) else {}

@@ -7,8 +7,10 @@ door, centred, ``WP-E1``) and an inside waypoint (``WP-E1I``) on every floor it 
 rectangles of the robot's door detector are derived from those two poses and the car size.
 
 `load_site` validates the whole file and raises `SiteFileError` whose message names the file and
-the field (``site.yaml: elevators.0.floors: floor '7' is not declared``). The format is specified
-in ``docs/site-file.md``. This module is pure data: no I/O besides reading the file.
+the field (``site.yaml: elevators.0.capacity.robots: Input should be greater than or equal to
+1``; checks across fields read ``site.yaml: elevators.0.floors: floor '7' is not declared``).
+The format is specified in ``docs/site-file.md``. This module is pure data: no I/O besides
+reading the file.
 """
 
 from __future__ import annotations
@@ -171,10 +173,15 @@ class Site(_Model):
                         )
                 outside = waypoints[elevator.outside_waypoint]
                 inside = waypoints[elevator.inside_waypoint]
-                if math.hypot(inside.x - outside.x, inside.y - outside.y) < 0.5:
+                # the door lies car_depth/2 before the inside waypoint: the outside one must be
+                # beyond it, in the hall
+                gap = math.hypot(inside.x - outside.x, inside.y - outside.y)
+                if gap <= elevator.car_depth_m / 2 + 0.1:
                     raise ValueError(
                         f"elevators.{i}: {elevator.outside_waypoint} and "
-                        f"{elevator.inside_waypoint} on floor {floor!r} are less than 0.5 m apart"
+                        f"{elevator.inside_waypoint} on floor {floor!r} are {gap:.2f} m apart; "
+                        f"the outside one must be more than car_depth_m/2 + 0.1 m "
+                        f"({elevator.car_depth_m / 2 + 0.1:.2f} m) from the inside one"
                     )
         return self
 
@@ -195,8 +202,12 @@ class Site(_Model):
         return (self.base_dir / relative).resolve()
 
 
-def _location(loc: tuple[int | str, ...]) -> str:
-    return ".".join(str(part) for part in loc) or "(top level)"
+def _problem(err: dict) -> str:
+    """One validation error as ``field.path: message``; checks across fields name their own
+    path in their message."""
+    message = str(err["msg"]).removeprefix("Value error, ")
+    location = ".".join(str(part) for part in err["loc"])
+    return f"{location}: {message}" if location else message
 
 
 def load_site(path: str | Path) -> Site:
@@ -215,7 +226,5 @@ def load_site(path: str | Path) -> Site:
     try:
         return Site.model_validate({**raw, "base_dir": path.parent.resolve()})
     except ValidationError as exc:
-        problems = "; ".join(
-            f"{_location(err['loc'])}: {err['msg']}" for err in exc.errors(include_url=False)
-        )
+        problems = "; ".join(_problem(err) for err in exc.errors(include_url=False))
         raise SiteFileError(f"{path}: {problems}") from exc

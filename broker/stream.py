@@ -10,7 +10,7 @@ from __future__ import annotations
 import asyncio
 import json
 from collections.abc import AsyncIterator
-from typing import Annotated
+from typing import Annotated, Literal
 
 from fastapi import APIRouter, Depends, Query, Request
 from fastapi.responses import StreamingResponse
@@ -39,9 +39,9 @@ async def events(
     request: Request,
     bus: Annotated[EventBus, Depends(get_bus)],
     principal: Annotated[Principal, Depends(require_robot_or_operator("viewer"))],
-    kinds: Annotated[list[str] | None, Query(description="ride, elevator")] = None,
+    kinds: Annotated[list[Literal["ride", "elevator"]] | None, Query()] = None,
 ) -> StreamingResponse:
-    wanted = set(kinds or KINDS) & set(KINDS)
+    wanted = set(kinds or KINDS)
 
     def visible(event: Event) -> bool:
         if event.kind not in wanted:

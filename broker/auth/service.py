@@ -8,6 +8,7 @@ The plaintext is returned once, by `create_credential`, and never again.
 from __future__ import annotations
 
 import hashlib
+import re
 import secrets
 from dataclasses import dataclass
 from datetime import timedelta
@@ -19,7 +20,7 @@ from sqlalchemy.ext.asyncio import AsyncSession
 from broker.auth.exceptions import Forbidden, InvalidToken
 from broker.auth.models import CredentialRow
 from broker.db import utcnow
-from broker.robots.models import RobotRow
+from broker.robots.models import ROBOT_ID_PATTERN, RobotRow
 
 Kind = Literal["robot", "operator"]
 Role = Literal["robot", "viewer", "operator", "admin"]
@@ -105,7 +106,11 @@ async def create_credential(
 async def create_robot_credential(
     session: AsyncSession, *, robot_id: str, name: str | None = None, footprint_m2: float = 0.5
 ) -> tuple[CredentialRow, str]:
-    """A robot credential, registering the robot first if it is not known yet."""
+    """A robot credential, registering the robot first if it is not known yet.
+
+    Raises `ValueError` for an id the API would refuse (see `ROBOT_ID_PATTERN`)."""
+    if not re.fullmatch(ROBOT_ID_PATTERN, robot_id):
+        raise ValueError(f"robot id {robot_id!r} must be 1-64 letters, digits, '_', '.' or '-'")
     if await session.get(RobotRow, robot_id) is None:
         session.add(RobotRow(id=robot_id, name=name or robot_id, footprint_m2=footprint_m2))
         await session.flush()

@@ -41,10 +41,12 @@ from broker.core.car import (
 )
 from broker.core.errors import (
     IllegalTransition,
+    NoCarInService,
     NoCarServes,
     NotRideOwner,
     RequestConflict,
     RobotBusy,
+    SameFloor,
     UnknownElevator,
     UnknownFloor,
     UnknownRide,
@@ -83,6 +85,7 @@ class DispatchConfig:
     call_timeout_s: float = 240.0
     arrival_confidence: float = 0.99
     repress_s: float = 10.0  # press the awaited floor again while the car has not come
+    crowded_avoid_s: float = 60.0  # a ride that found a car crowded is not given it again soon
     transfer_s: float = 8.0
 
 
@@ -99,6 +102,7 @@ class Dispatcher:
         self._by_request: dict[tuple[str, str], str] = {}
         self.leases: dict[str, float] = {}  # robot -> lease expiry
         self._called_at: dict[str, float] = {}  # ride -> when its origin was pressed
+        self._avoid: dict[str, tuple[str, float]] = {}  # ride -> (car it found crowded, until)
         self._floors = {f.name for f in site.floors}
         self._out: list[Effect] = []
 
@@ -126,10 +130,13 @@ class Dispatcher:
         for floor in (origin, destination):
             if floor not in self._floors:
                 raise UnknownFloor(floor)
-        if origin == destination or not any(
-            c.serves(origin, destination) for c in self.cars.values()
-        ):
+        if origin == destination:
+            raise SameFloor(origin)
+        serving = [c for c in self.cars.values() if c.serves(origin, destination)]
+        if not serving:
             raise NoCarServes(origin, destination)
+        if all(c.mode is Mode.fire for c in serving):
+            raise NoCarInService(origin, destination)
         active = self._rides_of(robot_id)
         if active:
             raise RobotBusy(robot_id, active[0].id)
@@ -172,19 +179,20 @@ class Dispatcher:
         ride = self._owned(ride_id, robot_id)
         self.leases[robot_id] = now + self.config.lease_ttl_s
         match progress:
-            case Progress.at_hall:
-                if ride.state not in (RideState.queued, RideState.requested):
-                    raise IllegalTransition(ride_id=ride.id, state=ride.state, event="at_hall")
-                self.rides[ride.id] = replace(ride, robot_at_hall=True)
-                self._assign(now)
+            case Progress.at_hall:  # re-sent or late: nothing to do once past the queue
+                if ride.state in (RideState.queued, RideState.requested):
+                    self.rides[ride.id] = replace(ride, robot_at_hall=True)
+                    self._assign(now)
             case Progress.entered:
-                self._check(ride, RideEvent.depart)
-                car = self.cars[ride.elevator_id or ""]
-                car.holds.release(ride.id)
-                self._event(
-                    ride, RideEvent.depart, now, actor=robot_id, cause="robot inside the car"
-                )
-                self._finish_stop_if_done(car, now)
+                if ride.state is RideState.boarding:
+                    car = self.cars[ride.elevator_id or ""]
+                    car.holds.release(ride.id)
+                    self._event(
+                        ride, RideEvent.depart, now, actor=robot_id, cause="robot inside the car"
+                    )
+                    self._finish_stop_if_done(car, now)
+                elif not ride.state.robot_in_car:
+                    raise IllegalTransition(ride_id=ride.id, state=ride.state, event="entered")
             case Progress.exited:
                 self._check(ride, RideEvent.complete)
                 car = self.cars[ride.elevator_id or ""]
@@ -199,7 +207,9 @@ class Dispatcher:
             case Progress.crowded:
                 if ride.state not in (RideState.car_called, RideState.boarding):
                     raise IllegalTransition(ride_id=ride.id, state=ride.state, event="crowded")
-                self._unassign(ride, now, cause="the car was crowded: waiting for another trip")
+                car_id = ride.elevator_id or ""
+                self._avoid[ride.id] = (car_id, now + self.config.crowded_avoid_s)
+                self._unassign(ride, now, cause=f"{car_id} was crowded: waiting for another car")
                 self._assign(now)
         self._drive(now)
         return self._flush()
@@ -249,7 +259,7 @@ class Dispatcher:
         car.health = health
         if floor is not None and floor in car.spec.floors:
             car.estimator.observe(Feedback(floor))
-        if door is not car.door:
+        if door is not DoorState.unknown and door is not car.door:  # only cars with feedback
             car.door = door
             if door is DoorState.closed:
                 self._door_closed(car, now)
@@ -379,8 +389,11 @@ class Dispatcher:
         ]
         for ride in sorted(waiting, key=lambda r: self._rank(r, now)):
             best = None
+            avoid_car, avoid_until = self._avoid.get(ride.id, ("", 0.0))
             for car in self.cars.values():
                 if not (car.assignable and car.serves(ride.origin, ride.destination)):
+                    continue
+                if car.id == avoid_car and now < avoid_until:
                     continue
                 insertion = self._insertion(car, ride, now)
                 if insertion is not None and (best is None or insertion.cost_s < best[1].cost_s):
@@ -686,10 +699,23 @@ class Dispatcher:
                 cause=f"{why}: leave at floor {next_floor}",
                 target=next_floor,
             )
-        car.plan = [Stop(next_floor, (), tuple(r.id for r in riders))]
-        if car.phase is not Phase.at_stop:
-            car.phase = Phase.idle
+        if here is None:
+            car.plan = [Stop(next_floor, (), tuple(r.id for r in riders))]
+            car.phase = Phase.idle  # the next _drive presses the floor
             car.asked.clear()
+            return
+        # standing at a stop: everybody gets out here, with those already leaving
+        leaving = (RideState.arrived, RideState.alighting)
+        staying = tuple(r for r in car.plan[0].dropoffs if self._state(r) in leaving)
+        car.plan = [Stop(here, (), staying + tuple(r.id for r in riders))]
+        for ride in riders:
+            ride = self._event(ride, RideEvent.arrive, now, cause=f"at floor {here}")
+            self._hold(car, ride, now)
+            self._event(ride, RideEvent.alight, now, cause=f"{why}: leave the car here")
+
+    def _state(self, ride_id: str) -> RideState | None:
+        ride = self.rides.get(ride_id)
+        return None if ride is None else ride.state
 
     def _next_floor(self, car: Car) -> str:
         """The nearest floor ahead of a moving car (towards its next stop)."""
@@ -741,6 +767,7 @@ class Dispatcher:
         self.rides.pop(ride.id, None)
         self._by_request.pop((ride.robot_id, ride.client_request_id), None)
         self._called_at.pop(ride.id, None)
+        self._avoid.pop(ride.id, None)
         car = self.cars.get(ride.elevator_id or "")
         if car is not None:
             self._drop_from_car(car, ride.id, ride.history[-1].at)

@@ -4,6 +4,8 @@ DomainError
  ├── IllegalTransition     a ride event that its current state does not allow (HTTP 409)
  ├── UnknownFloor          a floor that the site does not declare (HTTP 422)
  ├── NoCarServes           no car of the site serves both floors of a ride (HTTP 422)
+ ├── SameFloor             a ride whose origin is its destination (HTTP 422)
+ ├── NoCarInService        every car serving the floors is in fire mode (HTTP 409)
  ├── UnknownElevator       an elevator id that the site does not declare (HTTP 404)
  ├── UnknownRide           a ride id the dispatcher does not hold (HTTP 404)
  ├── NotRideOwner          a robot acting on another robot's ride (HTTP 403)
@@ -65,3 +67,16 @@ class RobotBusy(DomainError):
     def __init__(self, robot_id: str, ride_id: str) -> None:
         super().__init__(f"robot {robot_id!r} already has an active ride {ride_id}")
         self.ride_id = ride_id
+
+
+class SameFloor(DomainError):
+    def __init__(self, floor: str) -> None:
+        super().__init__(f"origin and destination are the same floor {floor!r}")
+
+
+class NoCarInService(DomainError):
+    def __init__(self, origin: str, destination: str) -> None:
+        super().__init__(
+            f"every elevator serving floors {origin!r} and {destination!r} is in fire mode: "
+            "no new rides start"
+        )

@@ -41,8 +41,14 @@ async def get_elevator(elevator_id: str, store: Store, _: Anyone) -> ElevatorOut
 
 
 @router.get("/{elevator_id}/queue", response_model=QueueOut)
-async def get_queue(elevator_id: str, engine: Broker, _: Anyone) -> QueueOut:
+async def get_queue(
+    elevator_id: str,
+    engine: Broker,
+    _: Annotated[Principal, Depends(require_operator("viewer"))],
+) -> QueueOut:
     dispatcher = engine.dispatcher
+    if elevator_id not in dispatcher.cars:
+        raise UnknownElevator(elevator_id)
     plan = dispatcher.queue(elevator_id)
     car = dispatcher.cars[elevator_id]
     ordered: dict[str, None] = {}

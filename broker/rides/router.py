@@ -10,7 +10,8 @@ from sqlalchemy.ext.asyncio import AsyncSession
 from broker.auth.dependencies import get_session, require_robot_or_operator
 from broker.auth.exceptions import Forbidden
 from broker.auth.service import Principal, authorize_robot
-from broker.core.errors import RequestConflict
+from broker.core.dispatcher import Progress
+from broker.core.errors import IllegalTransition, RequestConflict
 from broker.core.ride import Ride, RideState
 from broker.engine import Engine
 from broker.errors import InvalidInput, NotFound
@@ -25,6 +26,16 @@ Session = Annotated[AsyncSession, Depends(get_session)]
 Broker = Annotated[Engine, Depends(get_engine)]
 Viewer = Annotated[Principal, Depends(require_robot_or_operator("viewer"))]
 Operator = Annotated[Principal, Depends(require_robot_or_operator("operator"))]
+
+
+async def _active_ride(
+    session: AsyncSession, engine: Engine, ride_id: str, principal: Principal, *, action: str
+) -> Ride:
+    """A ride that can still change; an ended one answers 409 with its final state."""
+    ride = await _ride(session, engine, ride_id, principal)
+    if ride.terminal:
+        raise IllegalTransition(ride_id=ride.id, state=ride.state, event=action)
+    return ride
 
 
 async def _ride(session: AsyncSession, engine: Engine, ride_id: str, principal: Principal) -> Ride:
@@ -59,8 +70,16 @@ async def create_ride(
         if (existing.origin, existing.destination) != (body.origin, body.destination):
             raise RequestConflict(body.client_request_id)
         response.status_code = status.HTTP_200_OK
-        live = engine.dispatcher.rides.get(existing.id, existing)
-        return RideOut.of(live)
+        live = engine.dispatcher.rides.get(existing.id)
+        if live is not None and body.at_hall and not live.robot_at_hall:
+            # a re-send that now says the robot is at the hall says what at_hall would
+            await engine.step(
+                lambda now: engine.dispatcher.progress(
+                    ride_id=live.id, robot_id=robot_id, progress=Progress.at_hall, now=now
+                )
+            )
+            live = engine.dispatcher.rides.get(existing.id, live)
+        return RideOut.of(live or existing)
     created: list[Ride] = []
 
     def request(now: float):
@@ -119,7 +138,7 @@ async def get_ride(ride_id: str, session: Session, engine: Broker, principal: Vi
 async def cancel_ride(
     ride_id: str, body: CancelIn, session: Session, engine: Broker, principal: Operator
 ) -> RideOut:
-    ride = await _ride(session, engine, ride_id, principal)
+    ride = await _active_ride(session, engine, ride_id, principal, action="cancel")
     if not principal.is_robot and not principal.allows("operator"):
         raise Forbidden("role 'operator' or higher needed")
     actor = f"{principal.kind}:{principal.subject}"
@@ -137,6 +156,9 @@ async def report_progress(
 ) -> RideOut:
     ride = await _ride(session, engine, ride_id, principal)
     _robot_only(principal, ride)
+    if ride.state is RideState.completed and body.progress is Progress.exited:
+        return RideOut.of(ride)  # a re-sent report of what ended the ride
+    ride = await _active_ride(session, engine, ride_id, principal, action=body.progress)
     await engine.step(
         lambda now: engine.dispatcher.progress(
             ride_id=ride.id, robot_id=principal.subject, progress=body.progress, now=now
@@ -151,7 +173,7 @@ async def report_progress(
 async def report_observation(
     ride_id: str, body: ObservationIn, session: Session, engine: Broker, principal: Viewer
 ) -> RideOut:
-    ride = await _ride(session, engine, ride_id, principal)
+    ride = await _active_ride(session, engine, ride_id, principal, action=body.observation)
     _robot_only(principal, ride)
     await engine.step(
         lambda now: engine.dispatcher.observe(

@@ -9,6 +9,9 @@ from sqlalchemy.orm import Mapped, mapped_column
 
 from broker.db import Base, utcnow
 
+# a robot id: what the API, the CLI and the table (String(64)) all accept
+ROBOT_ID_PATTERN = r"^[A-Za-z0-9_.\-]{1,64}$"
+
 
 class RobotRow(Base):
     __tablename__ = "robots"

@@ -7,12 +7,13 @@ from datetime import datetime
 from pydantic import BaseModel, ConfigDict, Field
 
 from broker.rides.schemas import RideOut
+from broker.robots.models import ROBOT_ID_PATTERN
 
 
 class RobotCreate(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
-    id: str = Field(min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_.\-]+$")
+    id: str = Field(pattern=ROBOT_ID_PATTERN)
     name: str | None = Field(default=None, max_length=200)
     footprint_m2: float = Field(default=0.5, gt=0, le=10, description="floor area in a car")
 

@@ -14,7 +14,7 @@ from fastapi import FastAPI
 
 from broker.app import create_app
 from broker.auth.service import create_credential, create_robot_credential
-from broker.config import DatabaseSettings, LeaseSettings, Settings, ZenohSettings
+from broker.config import DatabaseSettings, LeaseSettings, Settings
 from broker.db import create_engine, create_sessionmaker, upgrade_database
 from broker.site import Site, TcpAdapterSpec
 from elevator_adapters.base import AdapterOptions, open_adapter
@@ -77,7 +77,6 @@ async def running_broker(
     settings = Settings(
         database=DatabaseSettings(url=database_url),
         leases=LeaseSettings(ttl_s=lease_ttl_s),
-        zenoh=ZenohSettings(enabled=False),
     )
     app = create_app(
         settings, site, adapter_factory=lambda spec: open_adapter(spec, options=FAST_ADAPTER)

@@ -228,3 +228,29 @@ async def test_heartbeat_renews_the_lease(broker, admin) -> None:
     listed = (await admin.get("/api/v1/robots")).json()
     assert [r["id"] for r in listed] == ["amr-1"]
     assert listed[0]["lease_expires_at"] is not None
+
+
+async def test_an_ended_ride_answers_409_with_its_state(broker, admin) -> None:
+    token = await register(admin, "amr-1")
+    async with broker.client(token) as robot:
+        ride = (
+            await robot.post(
+                "/api/v1/rides", json={"client_request_id": "a", "origin": "2", "destination": "0"}
+            )
+        ).json()
+        cancelled = await robot.post(
+            f"/api/v1/rides/{ride['id']}/cancel", json={"reason": "mission aborted"}
+        )
+        assert cancelled.json()["state"] == "cancelled"
+        late = await robot.post(
+            f"/api/v1/rides/{ride['id']}/progress", json={"progress": "at_hall"}
+        )
+        assert late.status_code == 409
+        assert late.json()["error"]["state"] == "cancelled"
+        same = await robot.post(
+            "/api/v1/rides", json={"client_request_id": "b", "origin": "2", "destination": "2"}
+        )
+        assert same.status_code == 422
+        assert same.json()["error"]["code"] == "same_floor"
+        assert (await robot.get("/api/v1/elevators/E1/queue")).status_code == 403
+    assert (await admin.get("/api/v1/events", params={"kinds": "gossip"})).status_code == 422

@@ -10,10 +10,11 @@ from broker.core.car import DoorState, HoldDoor, Mode, PressFloor, ReleaseDoor, 
 from broker.core.dispatcher import Observation, Progress
 from broker.core.errors import (
     IllegalTransition,
-    NoCarServes,
+    NoCarInService,
     NotRideOwner,
     RequestConflict,
     RobotBusy,
+    SameFloor,
     UnknownFloor,
 )
 from broker.core.holds import HoldCaps
@@ -111,7 +112,7 @@ def test_bad_requests_are_refused_with_the_reason(paper_site) -> None:
     d = make_dispatcher(paper_site)
     with pytest.raises(UnknownFloor, match="'7'"):
         request(d, destination="7")
-    with pytest.raises(NoCarServes):
+    with pytest.raises(SameFloor):
         request(d, destination="2")
     ride, _ = request(d)
     with pytest.raises(NotRideOwner):
@@ -303,3 +304,51 @@ def test_every_history_replays_to_its_recorded_state() -> None:
     assert {r.state for r in changes} >= {RideState.queued, RideState.riding, RideState.completed}
     for ride in changes:
         assert replay(ride.history) is ride.state
+
+
+def test_fire_mode_at_a_stop_lets_the_riders_out_right_there() -> None:
+    site = make_site(cars=1, robots=2)
+    d = make_dispatcher(site)
+    a, _ = request(d, robot="a", crid="a", origin="0", destination="5", now=0.0)
+    b, _ = request(d, robot="b", crid="b", origin="0", destination="3", now=0.0)
+    d.observe(ride_id=a.id, robot_id="a", observation=Observation.door_open, now=1.0)
+    d.progress(ride_id=a.id, robot_id="a", progress=Progress.entered, now=5.0)
+    d.progress(ride_id=b.id, robot_id="b", progress=Progress.entered, now=6.0)
+    d.observe(ride_id=a.id, robot_id="a", observation=Observation.door_closed, now=10.0)
+    d.observe(
+        ride_id=a.id, robot_id="a", observation=Observation.door_opening, now=10.0 + 1.5 + 11.75
+    )
+    assert d.rides[b.id].state is RideState.alighting  # b arrived at 3, a rides on to 5
+    assert d.rides[a.id].state is RideState.riding
+    effects = d.set_mode(elevator_id="C0", mode=Mode.fire, reason="alarm", actor="panel", now=25.0)
+    assert states(effects) == [RideState.riding, RideState.arrived, RideState.alighting]
+    assert d.rides[a.id].target == "3"
+    d.progress(ride_id=b.id, robot_id="b", progress=Progress.exited, now=30.0)
+    effects = d.progress(ride_id=a.id, robot_id="a", progress=Progress.exited, now=32.0)
+    failed = [e.ride for e in effects if isinstance(e, RideChanged)][-1]
+    assert failed.state is RideState.failed
+    assert "left the car at floor 3" in (failed.failure_reason or "")
+    assert ReleaseDoor("C0") in commands(effects)
+    with pytest.raises(NoCarInService):
+        request(d, robot="c", crid="c", origin="1", destination="4", now=40.0)
+
+
+def test_a_crowded_car_is_not_sent_straight_back() -> None:
+    site = make_site(cars=2)
+    d = make_dispatcher(site)
+    ride, _ = request(d, origin="1", destination="4", now=0.0)
+    first = d.rides[ride.id].elevator_id
+    effects = d.progress(ride_id=ride.id, robot_id="rb1", progress=Progress.crowded, now=5.0)
+    assert d.rides[ride.id].elevator_id not in (None, first)
+    assert any(isinstance(e, PressFloor) and e.elevator_id != first for e in effects)
+
+
+def test_progress_reports_can_be_sent_again(paper_site) -> None:
+    d = make_dispatcher(paper_site)
+    ride, _ = request(d, at_hall=False)
+    d.progress(ride_id=ride.id, robot_id="rb1", progress=Progress.at_hall, now=2.0)
+    assert d.progress(ride_id=ride.id, robot_id="rb1", progress=Progress.at_hall, now=3.0) == []
+    d.observe(ride_id=ride.id, robot_id="rb1", observation=Observation.door_open, now=4.0)
+    d.progress(ride_id=ride.id, robot_id="rb1", progress=Progress.entered, now=6.0)
+    assert d.progress(ride_id=ride.id, robot_id="rb1", progress=Progress.entered, now=7.0) == []
+    assert d.rides[ride.id].state is RideState.riding
