@@ -254,3 +254,44 @@ async def test_an_ended_ride_answers_409_with_its_state(broker, admin) -> None:
         assert same.json()["error"]["code"] == "same_floor"
         assert (await robot.get("/api/v1/elevators/E1/queue")).status_code == 403
     assert (await admin.get("/api/v1/events", params={"kinds": "gossip"})).status_code == 422
+
+
+async def test_an_unreachable_device_takes_its_car_out_and_no_robot_is_left_waiting(
+    empty_database_url,
+) -> None:
+    emulator_context = emulated_site(SITE)
+    _, site = await emulator_context.__aenter__()
+    try:
+        async with running_broker(empty_database_url, site) as broker:  # noqa: SIM117
+            async with broker.client(await make_token(broker.database_url)) as admin:
+                token = await register(admin, "amr-1")
+                await wait_for(lambda: connected(admin))
+                async with broker.client(token) as robot:
+                    ride = (
+                        await robot.post(
+                            "/api/v1/rides",
+                            json={
+                                "client_request_id": "a",
+                                "origin": "2",
+                                "destination": "0",
+                                "at_hall": True,
+                            },
+                        )
+                    ).json()
+                    assert ride["state"] == "car_called"
+                    await emulator_context.__aexit__(None, None, None)  # the device goes away
+                    emulator_context = None
+
+                    async def told():
+                        answer = (await robot.get(f"/api/v1/rides/{ride['id']}")).json()
+                        return answer if answer["state"] == "failed" else None
+
+                    failed = await wait_for(told, within_s=15)
+                    assert "E1's device is unavailable" in failed["failure_reason"]
+                    assert failed["instruction"] == "abort"
+                    car = (await admin.get("/api/v1/elevators/E1")).json()
+                    assert car["health"] == "unavailable"
+                    assert not car["assignable"]
+    finally:
+        if emulator_context is not None:
+            await emulator_context.__aexit__(None, None, None)
