@@ -4,6 +4,11 @@ The map is built from the even-numbered scans at their corrected poses; the odd-
 which are not in the map, are localised by ICP from their corrected poses perturbed by seeded
 noise, and the result is compared with the corrected pose. The corrected poses are a SLAM
 result, not survey ground truth: the "error" is the disagreement with that SLAM solution.
+
+The free-space (see-through) check of the ICP is off here: it assumes a map of static
+structure, as the paper's map of the empty building, and this map is raw scans of a lab with
+people, doors and chairs that moved; at the corrected poses 16% of the beams (median) cross
+map points, which that check would call a wrong pose.
 """
 
 from __future__ import annotations
@@ -54,7 +59,7 @@ def run_radish_evaluation(
     perturbation_rad: float = np.deg2rad(2.0),
     map_resolution_m: float = 0.05,
     cell_m: float = 0.02,
-    config: IcpConfig = IcpConfig(),  # noqa: B008 (frozen)
+    config: IcpConfig = IcpConfig(max_see_through=None),  # noqa: B008 (frozen)
 ) -> RadishEvaluation:
     """Localise up to `scans` odd-numbered scans (evenly spread; all when None)."""
     log = read_carmen_log(log_path)

@@ -10,8 +10,10 @@ and the 2D Kabsch solution is the argument of one complex dot product, so one it
 dozen vectorised operations on ``(L,)`` arrays.
 
 The result says when not to trust the pose (`LostReason`): no usable points, too few matches,
-a jump away from the initial guess (divergence), no convergence, or degenerate geometry (the
-matched map normals leave a direction unconstrained, as in a long featureless corridor).
+a jump away from the initial guess (divergence), no convergence, degenerate geometry (the
+matched map normals leave a direction unconstrained, as in a long featureless corridor), or
+beams that pass through mapped walls (a fit that is locally good and globally wrong, such as
+a corridor pose a metre or two off: `robot_agent.consistency`).
 """
 
 from __future__ import annotations
@@ -19,12 +21,13 @@ from __future__ import annotations
 import cmath
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from enum import StrEnum
 
 import numpy as np
 from numpy.typing import NDArray
 
+from robot_agent.consistency import see_through_fraction
 from robot_agent.elevator_geometry import Rectangles
 from robot_agent.errors import ScanError
 from robot_agent.nearest import NearestPointGrid
@@ -41,6 +44,7 @@ class LostReason(StrEnum):
     DIVERGED = "diverged"
     NOT_CONVERGED = "not_converged"
     DEGENERATE = "degenerate"
+    SEES_THROUGH_WALLS = "sees_through_walls"  # beams cross mapped walls: a wrong fit
 
 
 @dataclass(frozen=True)
@@ -49,7 +53,7 @@ class IcpConfig:
     # so that a door in motion near its jambs does not pull the pose (paper Figures 8-11)
     max_correspondence_m: float = 0.3
     final_correspondence_m: float = 0.1
-    max_iterations: int = 60
+    max_iterations: int = 100
     tolerance_m: float = 1e-4  # converged when a step moves less than this ...
     tolerance_rad: float = 1e-4  # ... and turns less than this
     min_active_points: int = 40
@@ -60,6 +64,9 @@ class IcpConfig:
     min_weak_constraint: float = 15.0
     min_weak_fraction: float = 0.03  # ... and as a fraction of the active points
     max_extrapolation: float = 10.0  # cap of an accelerated step, in last steps
+    # at most this fraction of the checked beams may cross a mapped wall (robot_agent.
+    # consistency); None skips the check
+    max_see_through: float | None = 0.07
 
 
 @dataclass(frozen=True)
@@ -159,12 +166,13 @@ def localise(
             previous = None
         else:
             previous = change
-    return _assess(
+    rot /= abs(rot)
+    result = _assess(
         grid,
         index,
         distance,
         inlier,
-        rot / abs(rot),
+        rot,
         trans,
         guess,
         iteration,
@@ -172,6 +180,11 @@ def localise(
         scan.shape[0],
         config,
     )
+    if result.ok and config.max_see_through is not None:
+        see_through = see_through_fraction(grid, scan, rot, trans)
+        if see_through > config.max_see_through:
+            return replace(result, lost_reason=LostReason.SEES_THROUGH_WALLS)
+    return result
 
 
 def _extrapolation_gain(

@@ -81,6 +81,13 @@ class NearestPointGrid:
         best = (np.arange(points_c.shape[0]), distances.argmin(axis=1))
         return candidates[best].astype(np.intp), residuals[best], distances[best]
 
+    def stored(self, points_c: NDArray[np.complex128]) -> NDArray[np.intp]:
+        """Index ``(N,)`` of the map point stored in each point's own cell (no 2 x 2 check):
+        a quick "what wall is here" for checks that need no exact nearest point."""
+        uv = (points_c * (1.0 / self.cell_m) + self.corner_offset + (0.5 + 0.5j)).view(np.float64)
+        ij = uv.astype(np.intp)
+        return self.nearest.take(ij[0::2] * self.shape[1] + ij[1::2], mode="clip").astype(np.intp)
+
     def query(self, points_in_map: FloatArray) -> tuple[NDArray[np.intp], FloatArray]:
         """Index ``(N,)`` of the closest map point of points ``(N, 2)``, and the distance."""
         index, _, distance = self.closest(points_in_map[:, 0] + 1j * points_in_map[:, 1])

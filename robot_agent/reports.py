@@ -220,7 +220,8 @@ def write_radish_report(e: RadishEvaluation, out: Path, log_name: str) -> list[P
         f"{s['scans']:.0f} odd-numbered scans (not in the map), from the corrected pose "
         f"perturbed by N(0, {e.perturbation[0]} m) per axis and N(0, "
         f"{np.rad2deg(e.perturbation[1]):.1f} deg). The reference is the SLAM-corrected pose, "
-        "not survey ground truth: these are disagreements with that solution.",
+        "not survey ground truth: these are disagreements with that solution. The ICP's "
+        "see-through check is off (the map is raw scans of a lab where things moved).",
         "",
         f"Outcomes: {reasons}.",
         "",

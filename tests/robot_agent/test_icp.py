@@ -81,11 +81,33 @@ def test_wrong_guess_is_not_a_confident_wrong_pose(
 ) -> None:
     """From far wrong guesses the result is either right or flagged, never a confident error."""
     rng = np.random.default_rng(11)
-    points = _scan(scene, WP_E1, rng)
-    for offset in ([3.0, 0.0, 0.0], [0.0, -4.0, 0.0], [0.0, 0.0, 2.5], [6.0, 2.0, 1.0]):
-        result = localise(grid, points, WP_E1 + np.array(offset))
-        position_m, heading_rad = _errors(result.map_from_sensor, WP_E1)
-        assert not result.ok or (position_m < 0.05 and heading_rad < 0.01), (offset, result)
+    offsets = [
+        [3, 0, 0],
+        [-3, 0, 0],
+        [1.5, 0, 0],
+        [-1.5, 0, 0],
+        [2.5, 0, 0],
+        [-2.5, 0, 0],
+        [0, -4, 0],
+        [0, 1, 0],
+        [0, 0, 2.5],
+        [0, 0, 0.4],
+        [1, 1, 0.3],
+        [6, 2, 1],
+    ]
+    flagged = set()
+    for truth in [*POSES, np.array([20.0, 1.5, 0.5])]:
+        for door in (0.0, 1.0):
+            points = _scan(scene, truth, rng, door=door)
+            for offset in offsets:
+                result = localise(grid, points, truth + np.array(offset, dtype=float))
+                position_m, heading_rad = _errors(result.map_from_sensor, truth)
+                right = position_m < 0.05 and heading_rad < 0.01
+                assert not result.ok or right, (truth, door, offset, result)
+                if not result.ok and not right:
+                    flagged.add(result.lost_reason)
+    # corridor aliasing (a pose 1.4 m or 3 m off fits locally) is caught by the free space
+    assert LostReason.SEES_THROUGH_WALLS in flagged
 
 
 def test_long_featureless_corridor_is_degenerate() -> None:
@@ -185,3 +207,18 @@ def test_malformed_ranges_raise_scan_error() -> None:
         points_in_sensor(np.ones((2, 1081)), UTM_30LX)
     with pytest.raises(ScanError, match="not numbers"):
         points_in_sensor(["a"] * 1081, UTM_30LX)
+
+
+def test_people_in_front_of_walls_do_not_look_like_a_wrong_pose(
+    scene: FloorScene, grid: NearestPointGrid
+) -> None:
+    """People shorten beams, they never make beams cross walls: the pose stays trusted."""
+    rng = np.random.default_rng(12)
+    people = np.array([[16.3, 2.6, 0.2], [15.0, 1.0, 0.25], [17.5, 0.5, 0.2], [14.0, 2.2, 0.2]])
+    ranges = simulate_scan(
+        scene.world, WP_E1, UTM_30LX, door_fractions={"E1": 1.0}, people=people, rng=rng
+    )
+    result = localise(grid, points_in_sensor(ranges, UTM_30LX), WP_E1 + np.array([0.05, 0, 0]))
+    assert result.ok, result.lost_reason
+    assert _errors(result.map_from_sensor, WP_E1)[0] < 0.03
+    assert result.active_points < result.scan_points  # the people are outliers
