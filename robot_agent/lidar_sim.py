@@ -14,6 +14,7 @@ where nothing is hit within ``range_max``.
 
 from __future__ import annotations
 
+import json
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
@@ -24,7 +25,7 @@ from robot_agent.elevator_geometry import ElevatorGeometry
 from robot_agent.geometry import FloorGeometry
 from robot_agent.scan import LaserSpec
 
-__all__ = ["World", "cast_rays", "simulate_scan"]
+__all__ = ["World", "cast_rays", "door_fractions_from_truth", "simulate_scan"]
 
 FloatArray = NDArray[np.float64]
 
@@ -103,3 +104,27 @@ def simulate_scan(
         ranges[rng.random(ranges.shape[0]) < spec.dropout_probability] = np.nan
     ranges[(ranges >= spec.range_max) | (ranges < spec.range_min)] = np.inf
     return ranges
+
+
+def door_fractions_from_truth(
+    truths: Mapping[str, bytes | str | Mapping[str, object]], floor: str
+) -> dict[str, float]:
+    """Door fractions for `simulate_scan` on `floor` from the emulator's ground truth.
+
+    `truths` maps an elevator id to its latest message on ``sim/<site>/elevators/<id>/truth``
+    (JSON ``{"t", "floor", "position_m", "door_fraction", "moving"}``, raw or parsed). A car
+    at another floor (or moving, or unknown) leaves this floor's door closed. A malformed
+    message raises ``ValueError`` naming the elevator.
+    """
+    fractions: dict[str, float] = {}
+    for elevator_id, message in truths.items():
+        try:
+            truth = json.loads(message) if isinstance(message, bytes | str) else dict(message)
+            fraction = float(truth["door_fraction"])
+            here = truth["floor"] == floor and not truth.get("moving", False)
+        except (ValueError, TypeError, KeyError) as exc:
+            raise ValueError(f"elevator {elevator_id}: malformed truth message: {exc}") from exc
+        if not 0.0 <= fraction <= 1.0:
+            raise ValueError(f"elevator {elevator_id}: door_fraction {fraction} not in [0, 1]")
+        fractions[elevator_id] = fraction if here else 0.0
+    return fractions

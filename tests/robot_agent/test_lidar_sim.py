@@ -5,9 +5,10 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
+import pytest
 
 from robot_agent.geometry import parse_geometry
-from robot_agent.lidar_sim import World, cast_rays, simulate_scan
+from robot_agent.lidar_sim import World, cast_rays, door_fractions_from_truth, simulate_scan
 from robot_agent.scan import UTM_30LX, points_in_sensor
 from robot_agent.se2 import transform_points
 from robot_agent.survey import FloorScene
@@ -84,3 +85,18 @@ def test_noise_dropouts_and_max_range(scene: FloorScene) -> None:
         World(walls=np.array([[[40.0, -50.0], [40.0, 50.0]]])), np.zeros(3), QUIET
     )
     assert np.isinf(beyond).all()  # 40 m is beyond the 30 m range: no return
+
+
+def test_door_fractions_from_the_emulator_truth(scene: FloorScene) -> None:
+    truths = {
+        "E1": b'{"t": 3.2, "floor": "1", "position_m": 3.5, "door_fraction": 0.6, "moving": false}',
+        "E2": {"t": 3.2, "floor": "3", "position_m": 10.5, "door_fraction": 1.0, "moving": False},
+    }
+    fractions = door_fractions_from_truth(truths, "1")
+    assert fractions == {"E1": 0.6, "E2": 0.0}  # E2 is open on floor 3, not here
+    ranges = simulate_scan(scene.world, WP_E1, QUIET, door_fractions=fractions)
+    assert np.isfinite(ranges).sum() > 1000
+    with pytest.raises(ValueError, match="elevator E1"):
+        door_fractions_from_truth({"E1": "{not json"}, "1")
+    with pytest.raises(ValueError, match="not in"):
+        door_fractions_from_truth({"E1": {"floor": "1", "door_fraction": 2.0}}, "1")
