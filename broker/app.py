@@ -22,7 +22,7 @@ from broker.db import create_engine, create_sessionmaker
 from broker.elevators.router import router as elevators_router
 from broker.engine import Engine
 from broker.events import EventBus
-from broker.live import LiveStore, MemoryStore
+from broker.live import LiveStore, MemoryStore, RedisStore
 from broker.rides.router import router as rides_router
 from broker.robots.router import router as robots_router
 from broker.site import ElevatorSpec, Site, load_site
@@ -51,7 +51,11 @@ def create_app(
         db = create_engine(settings.database.url, echo=settings.database.echo)
         sessionmaker = create_sessionmaker(db)
         bus = EventBus()
-        live = store or MemoryStore()
+        live = store or (
+            RedisStore(settings.live.redis_url, prefix=settings.live.redis_prefix)
+            if settings.live.redis_url
+            else MemoryStore()
+        )
         adapters: Mapping[str, ElevatorAdapter] = {
             spec.id: factory(spec) for spec in site.elevators
         }

@@ -25,6 +25,15 @@ class DatabaseSettings(BaseModel):
     echo: bool = False
 
 
+class LiveSettings(BaseModel):
+    redis_url: str | None = Field(
+        default=None,
+        description="redis://host:port/db to keep the live state (cars, robots) in Redis, where "
+        "other processes read it; default: in this process",
+    )
+    redis_prefix: str = Field(default="fleet-broker", min_length=1)
+
+
 class SchedulerSettings(BaseModel):
     policy: Literal["shared", "fcfs_exclusive"] = "shared"
     ageing_per_s: float = Field(
@@ -51,6 +60,7 @@ class Settings(BaseSettings):
 
     site_file: Path | None = None
     database: DatabaseSettings = Field(default_factory=DatabaseSettings)
+    live: LiveSettings = Field(default_factory=LiveSettings)
     scheduler: SchedulerSettings = Field(default_factory=SchedulerSettings)
     holds: HoldSettings = Field(default_factory=HoldSettings)
     leases: LeaseSettings = Field(default_factory=LeaseSettings)

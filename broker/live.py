@@ -1,14 +1,19 @@
-"""Live state the API reads: each car's view and queue, each robot's last heartbeat.
+"""Live state the API reads: each car's view (mode, health, floor estimate, doors, plan).
 
 The dispatcher (the pure core) is the one writer; after every step the engine puts what
 changed here, and the routers read from here. `LiveStore` is the small interface; `MemoryStore`
-keeps it in the process (the default, one broker), so that a Redis-backed store can let several
-broker replicas serve the same live state without the core changing.
+keeps it in the process (the default, one broker); `RedisStore` keeps it in Redis, so that
+other processes (a second API replica, the dashboard's server, an operator's script) read the
+same live state. Only one broker process drives the cars (one dispatcher); the store shares
+what it knows.
 """
 
 from __future__ import annotations
 
+import json
 from typing import Any, Protocol
+
+import redis.asyncio as redis
 
 
 class LiveStore(Protocol):
@@ -18,10 +23,6 @@ class LiveStore(Protocol):
 
     async def cars(self) -> dict[str, dict[str, Any]]: ...
 
-    async def put_robot(self, robot_id: str, view: dict[str, Any]) -> None: ...
-
-    async def robots(self) -> dict[str, dict[str, Any]]: ...
-
     async def aclose(self) -> None: ...
 
 
@@ -30,7 +31,6 @@ class MemoryStore:
 
     def __init__(self) -> None:
         self._cars: dict[str, dict[str, Any]] = {}
-        self._robots: dict[str, dict[str, Any]] = {}
 
     async def put_car(self, elevator_id: str, view: dict[str, Any]) -> None:
         self._cars[elevator_id] = view
@@ -41,12 +41,26 @@ class MemoryStore:
     async def cars(self) -> dict[str, dict[str, Any]]:
         return dict(self._cars)
 
-    async def put_robot(self, robot_id: str, view: dict[str, Any]) -> None:
-        self._robots[robot_id] = view
-
-    async def robots(self) -> dict[str, dict[str, Any]]:
-        return dict(self._robots)
-
     async def aclose(self) -> None:
         self._cars.clear()
-        self._robots.clear()
+
+
+class RedisStore:
+    """`LiveStore` in Redis: the hash ``<prefix>:cars``, one JSON value per car."""
+
+    def __init__(self, url: str, *, prefix: str = "fleet-broker") -> None:
+        self._redis = redis.from_url(url, decode_responses=True)
+        self._cars_key = f"{prefix}:cars"
+
+    async def put_car(self, elevator_id: str, view: dict[str, Any]) -> None:
+        await self._redis.hset(self._cars_key, elevator_id, json.dumps(view))
+
+    async def car(self, elevator_id: str) -> dict[str, Any] | None:
+        raw = await self._redis.hget(self._cars_key, elevator_id)
+        return None if raw is None else json.loads(raw)
+
+    async def cars(self) -> dict[str, dict[str, Any]]:
+        return {k: json.loads(v) for k, v in (await self._redis.hgetall(self._cars_key)).items()}
+
+    async def aclose(self) -> None:
+        await self._redis.aclose()

@@ -14,7 +14,7 @@ from fastapi import FastAPI
 
 from broker.app import create_app
 from broker.auth.service import create_credential, create_robot_credential
-from broker.config import DatabaseSettings, LeaseSettings, Settings
+from broker.config import DatabaseSettings, LeaseSettings, LiveSettings, Settings
 from broker.db import create_engine, create_sessionmaker, upgrade_database
 from broker.site import Site, TcpAdapterSpec
 from elevator_adapters.base import AdapterOptions, open_adapter
@@ -71,12 +71,14 @@ async def running_broker(
     lease_ttl_s: float = 30.0,
     migrate: bool = True,
     speedup: float = 1.0,
+    live: LiveSettings | None = None,
 ) -> AsyncIterator[Broker]:
     if migrate:
         await upgrade_database(database_url)
     settings = Settings(
         database=DatabaseSettings(url=database_url),
         leases=LeaseSettings(ttl_s=lease_ttl_s),
+        live=live or LiveSettings(),
     )
     app = create_app(
         settings, site, adapter_factory=lambda spec: open_adapter(spec, options=FAST_ADAPTER)

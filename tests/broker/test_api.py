@@ -4,13 +4,16 @@ from __future__ import annotations
 
 import asyncio
 import json
+import uuid
 from pathlib import Path
 
 import pytest
 from sqlalchemy import select
 
 from broker.audit.models import AuditRow
+from broker.config import LiveSettings
 from broker.db import create_engine, create_sessionmaker
+from broker.live import RedisStore
 from broker.site import load_site
 
 from .harness import emulated_site, make_token, running_broker, wait_for
@@ -295,3 +298,25 @@ async def test_an_unreachable_device_takes_its_car_out_and_no_robot_is_left_wait
     finally:
         if emulator_context is not None:
             await emulator_context.__aexit__(None, None, None)
+
+
+@pytest.mark.redis
+async def test_with_redis_the_live_state_is_readable_by_other_processes(empty_database_url) -> None:
+    prefix = f"test-{uuid.uuid4().hex[:8]}"
+    live = LiveSettings(redis_url="redis://127.0.0.1:6379/0", redis_prefix=prefix)
+    reader = RedisStore("redis://127.0.0.1:6379/0", prefix=prefix)
+    try:
+        async with (
+            emulated_site(SITE) as (_, site),
+            running_broker(empty_database_url, site, live=live) as broker,
+            broker.client(await make_token(broker.database_url)) as admin,
+        ):
+            await wait_for(lambda: connected(admin))
+            listed = (await admin.get("/api/v1/elevators")).json()
+            assert [car["id"] for car in listed] == ["E1", "E2"]
+            shared = await reader.car("E1")
+            assert shared is not None
+            assert shared["health"] == "connected"
+    finally:
+        await reader._redis.delete(f"{prefix}:cars")
+        await reader.aclose()
