@@ -110,11 +110,14 @@ def main() -> int:
     grid = build_nearest_grid(point_map)
     grid_s = time.perf_counter() - start
     same_gate = IcpConfig(
-        max_correspondence_m=GATE_M, final_correspondence_m=GATE_M, max_iterations=MAX_ITERATIONS
+        max_correspondence_m=GATE_M,
+        final_correspondence_m=GATE_M,
+        max_iterations=MAX_ITERATIONS,
+        max_see_through=None,  # like for like: the peers have no free-space check
     )
     results.append(
         run(
-            "ours (one 0.3 m gate)",
+            "ours, ICP only (one 0.3 m gate, no see-through check)",
             lambda s, g: localise(grid, s, g, same_gate).map_from_sensor,
             scans,
             truths,
@@ -123,7 +126,7 @@ def main() -> int:
     )
     results.append(
         run(
-            "ours (default: 0.3 then 0.1 m)",
+            "ours, as the robot runs it (0.3 then 0.1 m gate, see-through check)",
             lambda s, g: localise(grid, s, g).map_from_sensor,
             scans,
             truths,

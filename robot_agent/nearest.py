@@ -54,16 +54,18 @@ class NearestPointGrid:
     origin_c: complex = field(init=False)
     neighbours: NDArray[np.intp] = field(init=False)  # flat offsets of a 2 x 2 block, (4,)
     corner_offset: complex = field(init=False)  # from x/cell to the 2 x 2 block's corner
+    rows: NDArray[np.intp] = field(init=False)  # 0 .. 4095, to pick one candidate per row
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "origin_c", complex(self.origin[0], self.origin[1]))
         neighbours = np.array([0, 1, self.shape[1], self.shape[1] + 1], dtype=np.intp)
         object.__setattr__(self, "neighbours", neighbours)
         object.__setattr__(self, "corner_offset", -self.origin_c / self.cell_m - (0.5 + 0.5j))
+        object.__setattr__(self, "rows", np.arange(4096))
 
     def closest(
         self, points_c: NDArray[np.complex128]
-    ) -> tuple[NDArray[np.intp], NDArray[np.complex128], FloatArray]:
+    ) -> tuple[NDArray[np.int32], NDArray[np.complex128], FloatArray]:
         """The map point closest to each point ``(N,)`` given as ``x + iy``: its index ``(N,)``,
         the residual ``map point - point`` ``(N,)`` (complex) and the distance ``(N,)``.
 
@@ -78,8 +80,11 @@ class NearestPointGrid:
         candidates = self.nearest.take(corner[:, None] + self.neighbours, mode="clip")  # (N, 4)
         residuals = self.points_c.take(candidates) - points_c[:, None]  # (N, 4)
         distances = np.abs(residuals)
-        best = (np.arange(points_c.shape[0]), distances.argmin(axis=1))
-        return candidates[best].astype(np.intp), residuals[best], distances[best]
+        best = (self._rows(points_c.shape[0]), distances.argmin(axis=1))
+        return candidates[best], residuals[best], distances[best]
+
+    def _rows(self, n: int) -> NDArray[np.intp]:
+        return self.rows[:n] if n <= self.rows.shape[0] else np.arange(n)
 
     def stored(self, points_c: NDArray[np.complex128]) -> NDArray[np.intp]:
         """Index ``(N,)`` of the map point stored in each point's own cell (no 2 x 2 check):
