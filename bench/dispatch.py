@@ -15,7 +15,9 @@ the cars, on the same building, people and robot missions:
 
     python bench/dispatch.py [--robots 6] [--rides 40] [--people-rate 4] [--seeds 3]
 
-Prints one table per run and, last, a line of key=value pairs.
+Prints a table (wrong floor: robots that left on another floor than their destination; stayed
+in: stops a robot was told to stay in the car at; at own floor: those of them at its own
+destination, not yet verified, the price of verification) and, last, a line of key=value pairs.
 """
 
 from __future__ import annotations
@@ -88,6 +90,7 @@ class Result:
     failed: int = 0
     wrong_floor: int = 0
     stays: int = 0
+    unverified_at_target: int = 0  # stops at the robot's own floor that it was told to stay at
     waits: list[float] = field(default_factory=list)
     journeys: list[float] = field(default_factory=list)
     sim_s: float = 0.0
@@ -210,6 +213,10 @@ def _brokered(site, sims, fleet, result, policy, barometer) -> None:
                 robot.closed_at_m = None if opened else position
                 observation = Observation.door_opening if opened else Observation.door_closed
                 apply(d.observe(ride_id=ride.id, robot_id=robot.id, observation=observation, now=t))
+                after = d.rides.get(ride.id)
+                if opened and after is not None and after.state is RideState.riding:
+                    # told to stay: on the way (right), or at its floor but not yet verified
+                    result.unverified_at_target += car.car.level_floor == ride.destination
             elif act in (Instruction.enter, Instruction.exit):
                 if robot.transfer_until is None:  # start driving in or out
                     robot.transfer_until = t + TRANSFER_S
@@ -339,6 +346,7 @@ def main() -> None:
             total.failed += r.failed
             total.wrong_floor += r.wrong_floor
             total.stays += r.stays
+            total.unverified_at_target += r.unverified_at_target
             total.waits += r.waits
             total.journeys += r.journeys
             total.sim_s += r.sim_s
@@ -348,13 +356,13 @@ def main() -> None:
         f"{args.cars} cars, {args.floors} floors, {args.robots} robots, {args.rides} rides x "
         f"{args.seeds} seeds, people {args.people_rate}/min per car, simulated time\n"
     )
-    header = f"{'policy':<16}{'rides':>7}{'wrong floor':>13}{'not done':>10}{'stayed in':>11}{'wait mean s':>13}{'wait p95 s':>12}{'trip mean s':>13}{'trip p95 s':>12}{'rides/h':>9}"
+    header = f"{'policy':<16}{'rides':>7}{'wrong floor':>13}{'not done':>10}{'stayed in':>11}{'at own floor':>14}{'wait mean s':>13}{'wait p95 s':>12}{'trip mean s':>13}{'trip p95 s':>12}{'rides/h':>9}"
     print(header)
     print("-" * len(header))
     for policy, r in totals.items():
         throughput = 3600.0 * len(r.journeys) / max(r.sim_s, 1.0)
         print(
-            f"{policy:<16}{len(r.journeys):>7}{r.wrong_floor:>13}{r.failed:>10}{r.stays:>11}"
+            f"{policy:<16}{len(r.journeys):>7}{r.wrong_floor:>13}{r.failed:>10}{r.stays:>11}{r.unverified_at_target:>14}"
             f"{statistics.fmean(r.waits or [0]):>13.1f}{p95(r.waits):>12.1f}"
             f"{statistics.fmean(r.journeys or [0]):>13.1f}{p95(r.journeys):>12.1f}{throughput:>9.1f}"
         )
