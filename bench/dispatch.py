@@ -356,29 +356,59 @@ def main() -> None:
         f"{args.cars} cars, {args.floors} floors, {args.robots} robots, {args.rides} rides x "
         f"{args.seeds} seeds, people {args.people_rate}/min per car, simulated time\n"
     )
-    header = f"{'policy':<16}{'rides':>7}{'wrong floor':>13}{'not done':>10}{'stayed in':>11}{'at own floor':>14}{'wait mean s':>13}{'wait p95 s':>12}{'trip mean s':>13}{'trip p95 s':>12}{'rides/h':>9}"
+    columns = [
+        ("policy", 16), ("rides", 7), ("wrong floor", 13), ("not done", 10), ("stayed in", 11),
+        ("at own floor", 14), ("wait mean s", 13), ("wait p95 s", 12), ("trip mean s", 13),
+        ("trip p95 s", 12), ("rides/h", 9),
+    ]  # fmt: skip
+    header = "".join(
+        f"{name:<{w}}" if i == 0 else f"{name:>{w}}" for i, (name, w) in enumerate(columns)
+    )
     print(header)
     print("-" * len(header))
     for policy, r in totals.items():
-        throughput = 3600.0 * len(r.journeys) / max(r.sim_s, 1.0)
+        cells = [
+            policy,
+            len(r.journeys),
+            r.wrong_floor,
+            r.failed,
+            r.stays,
+            r.unverified_at_target,
+            f"{statistics.fmean(r.waits or [0]):.1f}",
+            f"{p95(r.waits):.1f}",
+            f"{statistics.fmean(r.journeys or [0]):.1f}",
+            f"{p95(r.journeys):.1f}",
+            f"{3600.0 * len(r.journeys) / max(r.sim_s, 1.0):.1f}",
+        ]
         print(
-            f"{policy:<16}{len(r.journeys):>7}{r.wrong_floor:>13}{r.failed:>10}{r.stays:>11}{r.unverified_at_target:>14}"
-            f"{statistics.fmean(r.waits or [0]):>13.1f}{p95(r.waits):>12.1f}"
-            f"{statistics.fmean(r.journeys or [0]):>13.1f}{p95(r.journeys):>12.1f}{throughput:>9.1f}"
+            "".join(
+                f"{cell:<{w}}" if i == 0 else f"{cell:>{w}}"
+                for i, (cell, (_, w)) in enumerate(zip(cells, columns, strict=True))
+            )
         )
     ours, base, paper = totals["shared"], totals["fcfs_exclusive"], totals["paper"]
+    trip = {name: statistics.fmean(r.journeys or [0.0]) for name, r in totals.items()}
+    speedup = trip["fcfs_exclusive"] / trip["shared"]
     print(
-        f"\nmean trip: fcfs_exclusive / shared = {statistics.fmean(base.journeys) / statistics.fmean(ours.journeys):.2f}x; "
-        f"wrong floors: shared {ours.wrong_floor}/{len(ours.journeys)}, paper {paper.wrong_floor}/{len(paper.journeys)}"
+        f"\nmean trip: fcfs_exclusive / shared = {speedup:.2f}x; wrong floors: "
+        f"shared {ours.wrong_floor}/{len(ours.journeys)}, "
+        f"paper {paper.wrong_floor}/{len(paper.journeys)}"
     )
-    print(
-        f"rides={rides} shared_wrong_floor={ours.wrong_floor} fcfs_wrong_floor={base.wrong_floor} "
-        f"paper_wrong_floor={paper.wrong_floor} paper_rides={len(paper.journeys)} "
-        f"shared_trip_mean_s={statistics.fmean(ours.journeys):.1f} fcfs_trip_mean_s={statistics.fmean(base.journeys):.1f} "
-        f"paper_trip_mean_s={statistics.fmean(paper.journeys):.1f} "
-        f"shared_wait_p95_s={p95(ours.waits):.1f} fcfs_wait_p95_s={p95(base.waits):.1f} "
-        f"speedup_vs_fcfs={statistics.fmean(base.journeys) / statistics.fmean(ours.journeys):.2f}"
-    )
+    summary = {
+        "rides": rides,
+        "shared_wrong_floor": ours.wrong_floor,
+        "fcfs_wrong_floor": base.wrong_floor,
+        "paper_wrong_floor": paper.wrong_floor,
+        "paper_rides": len(paper.journeys),
+        "shared_trip_mean_s": f"{trip['shared']:.1f}",
+        "shared_baro_trip_mean_s": f"{trip['shared+baro']:.1f}",
+        "fcfs_trip_mean_s": f"{trip['fcfs_exclusive']:.1f}",
+        "paper_trip_mean_s": f"{trip['paper']:.1f}",
+        "shared_wait_p95_s": f"{p95(ours.waits):.1f}",
+        "fcfs_wait_p95_s": f"{p95(base.waits):.1f}",
+        "speedup_vs_fcfs": f"{speedup:.2f}",
+    }
+    print(" ".join(f"{k}={v}" for k, v in summary.items()))
 
 
 if __name__ == "__main__":
