@@ -50,6 +50,7 @@ class DoorEvaluation:
     pose: FloatArray  # (F, 3), ICP on the whole scan (as the paper)
     masked_pose: FloatArray  # (F, 3), ICP without the door zone (used by the door detector)
     ok: NDArray[np.bool_]
+    lost_reasons: list[str]  # one per scan flagged lost by the whole-scan ICP
     snapshots: dict[DoorState, FloatArray]  # a scan in the map frame per stage, (N, 2)
 
 
@@ -89,6 +90,7 @@ def run_door_evaluation(
     filtered = Debounced()
     raw, debounced, poses, active, valid, inlier, ok = [], [], [], [], [], [], []
     masked_poses = []
+    lost_reasons: list[str] = []
     snapshots: dict[DoorState, FloatArray] = {}
     for fraction in fractions:
         ranges = simulate_scan(
@@ -114,6 +116,8 @@ def run_door_evaluation(
         valid.append(result.scan_points)
         inlier.append(result.mean_inlier_distance_m)
         ok.append(result.ok)
+        if result.lost_reason is not None:
+            lost_reasons.append(result.lost_reason.value)
     return DoorEvaluation(
         scene=scene,
         elevator_id=elevator_id,
@@ -130,6 +134,7 @@ def run_door_evaluation(
         pose=np.array(poses),
         masked_pose=np.array(masked_poses),
         ok=np.array(ok),
+        lost_reasons=lost_reasons,
         snapshots=snapshots,
     )
 

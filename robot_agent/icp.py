@@ -62,11 +62,11 @@ class IcpConfig:
     max_jump_rad: float = 0.5
     # effective number of points constraining the weakest translation direction
     min_weak_constraint: float = 15.0
-    min_weak_fraction: float = 0.03  # ... and as a fraction of the active points
+    min_weak_fraction: float = 0.05  # ... and as a fraction of the active points
     max_extrapolation: float = 10.0  # cap of an accelerated step, in last steps
     # at most this fraction of the checked beams may cross a mapped wall (robot_agent.
     # consistency); None skips the check
-    max_see_through: float | None = 0.07
+    max_see_through: float | None = 0.1
 
 
 @dataclass(frozen=True)

@@ -159,7 +159,11 @@ def door_table(e: DoorEvaluation) -> str:
             f"{s['masked_position_max_error_mm']:.1f} mm, "
             f"{s['masked_heading_max_error_deg']:.2f} deg",
         ),
-        ("scans flagged lost", "-", f"{s['lost_scans']:.0f} of {s['scans']:.0f}"),
+        (
+            "scans flagged lost (reasons)",
+            "-",
+            f"{s['lost_scans']:.0f} of {s['scans']:.0f} ({', '.join(e.lost_reasons) or 'none'})",
+        ),
         ("door state per scan = truth", "-", f"{100 * s['raw_right']:.1f} %"),
         (
             "debounced state = truth, settled scans",
