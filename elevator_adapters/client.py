@@ -132,6 +132,7 @@ class ProtocolClient(ElevatorAdapter):
 
     async def hold_door(self) -> None:
         self._want_hold = True
+        self._hold_sent_at = asyncio.get_running_loop().time()  # the renewal clock starts now
         try:
             await self._request(Verb.KEEPOPEN)
         except CommandRejected:
@@ -158,8 +159,8 @@ class ProtocolClient(ElevatorAdapter):
             self._unavailable_timer.cancel()
         if self._supervisor is not None:
             self._supervisor.cancel()
-            with contextlib.suppress(asyncio.CancelledError):
-                await self._supervisor
+            await asyncio.wait([self._supervisor])
+            self.link_state = LinkState.CLOSED
         self._fail_queued(AdapterClosed(f"{self.elevator_id}: adapter closed"))
         self._hub.update(health=AdapterHealth.CLOSED, door_held=False)
         self._hub.close()
@@ -197,7 +198,7 @@ class ProtocolClient(ElevatorAdapter):
 
     # -- connection lifecycle ----------------------------------------------------------------
     async def _supervise(self) -> None:
-        while self.link_state is not LinkState.CLOSED:
+        while True:  # until cancelled by aclose()
             self.link_state = LinkState.CONNECTING
             reason = "closed by the device"
             try:

@@ -77,14 +77,20 @@ class Device:
         }
         return format_line("HELLO", format_fields(fields))
 
-    def open_session(self, send: Callable[[str], None]) -> DeviceSession | None:
-        """A new client; None (after telling it why) when the device has no room for it."""
+    def open_session(
+        self, send: Callable[[str], None], *, greet: bool = True
+    ) -> DeviceSession | None:
+        """A new client; None (after telling it why) when the device has no room for it.
+
+        `greet`: send the HELLO line first (TCP); on MQTT it is the retained status instead.
+        """
         if len(self.sessions) >= self.options.max_clients:
             send(f"* ERR {ErrorCode.TOO_MANY_CLIENTS} at most {self.options.max_clients} clients")
             return None
         session = DeviceSession(next(self._ids), send, self.clock())
         self.sessions.append(session)
-        send(self.greeting())
+        if greet:
+            send(self.greeting())
         return session
 
     def close_session(self, session: DeviceSession) -> None:

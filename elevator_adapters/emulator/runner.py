@@ -11,7 +11,6 @@ emits device events and publishes the ground truth on zenoh when a session is gi
 from __future__ import annotations
 
 import asyncio
-import contextlib
 from dataclasses import dataclass
 from types import TracebackType
 from typing import Any
@@ -19,6 +18,7 @@ from typing import Any
 from broker.site import ElevatorSpec, MqttAdapterSpec, Site, TcpAdapterSpec
 from elevator_adapters.emulator.car import Car, CarParams
 from elevator_adapters.emulator.device import Device, DeviceOptions
+from elevator_adapters.emulator.mqtt_device import MqttDevice
 from elevator_adapters.emulator.simulation import CarSimulation
 from elevator_adapters.emulator.tcp_server import DeviceServer
 from elevator_adapters.emulator.truth import TruthPublisher
@@ -56,7 +56,7 @@ class EmulatedCar:
     device: Device
     truth: TruthPublisher
     server: DeviceServer | None = None
-    mqtt: Any = None  # MqttDevice
+    mqtt: MqttDevice | None = None
 
     @property
     def car(self) -> Car:
@@ -140,8 +140,6 @@ class Emulator:
             emulated.server = DeviceServer(emulated.device, adapter.host, port)
             await emulated.server.start()
         elif isinstance(adapter, MqttAdapterSpec):
-            from elevator_adapters.emulator.mqtt_device import MqttDevice
-
             host, port = self._mqtt_override or (adapter.host, adapter.port)
             emulated.mqtt = MqttDevice(emulated.device, adapter, host=host, port=port)
             await emulated.mqtt.start()
@@ -156,16 +154,16 @@ class Emulator:
             for emulated in self.cars.values():
                 emulated.sim.advance(dt)
                 for session in emulated.device.tick():
-                    if emulated.server is not None:
-                        emulated.server.hang_up(session)
+                    for transport in (emulated.server, emulated.mqtt):
+                        if transport is not None:
+                            transport.hang_up(session)
                 emulated.device.emit_event()
                 emulated.truth.update(emulated.car, now)
 
     async def aclose(self) -> None:
         if self._ticker is not None:
             self._ticker.cancel()
-            with contextlib.suppress(asyncio.CancelledError):
-                await self._ticker
+            await asyncio.wait([self._ticker])
             self._ticker = None
         for emulated in self.cars.values():
             if emulated.server is not None:

@@ -1,8 +1,10 @@
-"""Shared fixtures: the paper building, an in-process emulator on free ports, fast options."""
+"""Shared fixtures: the paper building, an in-process emulator on free ports, fast options.
+
+(The check that no test leaves a task running is the suite's, in ``tests/conftest.py``.)
+"""
 
 from __future__ import annotations
 
-import asyncio
 import json
 import socket
 from collections.abc import AsyncIterator, Iterator
@@ -28,18 +30,6 @@ FAST = AdapterOptions(
     backoff_initial_s=0.02,
     backoff_max_s=0.1,
 )
-
-
-@pytest.fixture(autouse=True)
-async def no_task_left() -> AsyncIterator[None]:
-    yield
-    current = asyncio.current_task()
-    for _ in range(20):  # let cancelled tasks finish unwinding
-        left = [t for t in asyncio.all_tasks() if t is not current and not t.done()]
-        if not left:
-            return
-        await asyncio.sleep(0.01)
-    pytest.fail(f"tasks left running: {left}")
 
 
 @pytest.fixture

@@ -89,7 +89,7 @@ async def test_a_vanished_client_loses_its_hold(mqtt_site: Site, mqtt_emulator: 
         assert mqtt_emulator.cars["E1"].device.held
         await raw.publish(topics.client("raw"), b"OFFLINE", qos=1)  # what its Will says
         async with asyncio.timeout(5):
-            while mqtt_emulator.cars["E1"].device.held:
+            while mqtt_emulator.cars["E1"].device.held:  # noqa: ASYNC110  (no event to wait on)
                 await asyncio.sleep(0.02)
 
 
