@@ -223,7 +223,11 @@ def _serve(args: argparse.Namespace) -> int:
     _run(upgrade_database(settings.database.url))
 
     from broker import app  # lazily: the app pulls in FastAPI and the whole broker
+    from elevator_adapters.exceptions import EmulatorError
 
     emulate = {"people_rate": args.people_rate} if args.emulate else None
-    app.serve(settings, host=args.host, port=args.port, emulate=emulate)
+    try:
+        app.serve(settings, host=args.host, port=args.port, emulate=emulate)
+    except EmulatorError as exc:  # e.g. a device port already taken
+        raise CommandError(f"cannot emulate the elevators: {exc}") from exc
     return 0
