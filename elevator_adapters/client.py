@@ -17,7 +17,7 @@ import logging
 import random
 from abc import abstractmethod
 from collections.abc import AsyncIterator
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from enum import StrEnum
 
 from elevator_adapters._broadcast import StateHub
@@ -338,6 +338,10 @@ class ProtocolClient(ElevatorAdapter):
     def _apply_fields(self, fields: dict[str, str], **changes: object) -> None:
         if "held" in fields:
             changes["door_held"] = fields["held"] == "1"
+        with contextlib.suppress(ValueError):  # KEEPOPEN's ACK: how long this hold lasts
+            expires = float(fields.get("expires_s", "nan"))
+            if expires > 0:
+                self.capabilities = replace(self.capabilities, max_hold_s=expires)
         if self.capabilities.floor_feedback and "floor" in fields:
             floor = fields["floor"]
             changes["floor"] = floor if floor in self.floors else None

@@ -156,7 +156,7 @@ async def test_hold_is_renewed_before_the_device_lets_go(
     device = emulator.cars["E1"].device
     device.options = dataclasses.replace(device.options, max_hold_s=0.3)
     await adapter.hold_door()  # this KEEPOPEN's ack says expires_s=0.3 ...
-    adapter.capabilities = dataclasses.replace(adapter.capabilities, max_hold_s=0.3)
+    assert adapter.capabilities.max_hold_s == 0.3
     for _ in range(10):  # ... so for a second the adapter keeps renewing it
         await asyncio.sleep(0.1)
         assert device.held
