@@ -176,7 +176,7 @@ class Site(_Model):
                 # the door lies car_depth/2 before the inside waypoint: the outside one must be
                 # beyond it, in the hall
                 gap = math.hypot(inside.x - outside.x, inside.y - outside.y)
-                if gap <= elevator.car_depth_m / 2 + 0.1:
+                if gap <= elevator.car_depth_m / 2 + 0.1 + 1e-9:
                     raise ValueError(
                         f"elevators.{i}: {elevator.outside_waypoint} and "
                         f"{elevator.inside_waypoint} on floor {floor!r} are {gap:.2f} m apart; "

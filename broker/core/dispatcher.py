@@ -198,7 +198,10 @@ class Dispatcher:
                 car = self.cars[ride.elevator_id or ""]
                 car.holds.release(ride.id)
                 if ride.diverted:
-                    reason = f"left the car at floor {ride.target}: {car.id} is {car.mode}"
+                    diverted = next(
+                        t for t in reversed(ride.history) if t.event is RideEvent.divert
+                    )
+                    reason = f"left the car at floor {ride.target}: {diverted.cause}"
                     self._end(ride, RideEvent.fail, now, actor=robot_id, cause=reason)
                 else:
                     self._end(ride, RideEvent.complete, now, actor=robot_id, cause="robot out")
@@ -290,6 +293,13 @@ class Dispatcher:
             self._evacuate_waiting(car, now, why=why)
             if mode in (Mode.out_of_service, Mode.fire):
                 self._divert_riders(car, now, why=why)
+            if mode is Mode.fire:  # no new rides start: nor do those still waiting for a car
+                for ride in [r for r in self.rides.values() if r.state is RideState.queued]:
+                    serving = [
+                        c for c in self.cars.values() if c.serves(ride.origin, ride.destination)
+                    ]
+                    if all(c.mode is Mode.fire for c in serving):
+                        self._end(ride, RideEvent.fail, now, cause=f"{why}: no new rides start")
         self._assign(now)
         self._drive(now)
         return self._flush()
@@ -469,6 +479,7 @@ class Dispatcher:
 
     def _door_closed(self, car: Car, now: float) -> None:
         car.door = DoorState.closed
+        self._out.append(CarChanged(car.id))
         estimate = car.floor
         confident = estimate.confidence >= self.config.arrival_confidence
         car.trip_closed_at, car.trip_from = now, (estimate.value if confident else None)
@@ -482,6 +493,7 @@ class Dispatcher:
         if car.phase is Phase.at_stop or car.door in (DoorState.opening, DoorState.open):
             return
         car.door = DoorState.opening
+        self._out.append(CarChanged(car.id))
         estimate = car.estimator.door_opened(now, asked=frozenset(car.asked))
         target = car.plan[0].floor if car.plan else None
         if target is not None and arrived(
@@ -785,6 +797,7 @@ class Dispatcher:
         car.plan = remove_ride(car.plan, ride_id, keep_first=car.phase is Phase.at_stop)
         car.promised.pop(ride_id, None)
         car.holds.release(ride_id)
+        self._out.append(CarChanged(car.id))
         if car.phase is Phase.at_stop:
             if not car.holds.held(now):
                 self._release(car)

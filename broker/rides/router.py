@@ -173,8 +173,8 @@ async def report_progress(
 async def report_observation(
     ride_id: str, body: ObservationIn, session: Session, engine: Broker, principal: Viewer
 ) -> RideOut:
+    _robot_only(principal, await _ride(session, engine, ride_id, principal))
     ride = await _active_ride(session, engine, ride_id, principal, action=body.observation)
-    _robot_only(principal, ride)
     await engine.step(
         lambda now: engine.dispatcher.observe(
             ride_id=ride.id,

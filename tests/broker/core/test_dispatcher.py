@@ -86,7 +86,8 @@ def test_an_intermediate_stop_tells_the_robot_to_stay(paper_site) -> None:
         ride_id=ride.id, robot_id="rb1", observation=Observation.door_opening, now=15.0 + 6.25
     )
     assert states(effects) == [RideState.riding]
-    assert effects[0].ride.history[-1].event == "stay_in_car"
+    told = next(e.ride for e in effects if isinstance(e, RideChanged))
+    assert told.history[-1].event == "stay_in_car"
     assert commands(effects) == []
     # when the door closes the destination is pressed again
     effects = d.observe(
@@ -352,3 +353,13 @@ def test_progress_reports_can_be_sent_again(paper_site) -> None:
     d.progress(ride_id=ride.id, robot_id="rb1", progress=Progress.entered, now=6.0)
     assert d.progress(ride_id=ride.id, robot_id="rb1", progress=Progress.entered, now=7.0) == []
     assert d.rides[ride.id].state is RideState.riding
+
+
+def test_fire_on_every_car_fails_the_rides_still_waiting() -> None:
+    site = make_site(cars=1)
+    d = make_dispatcher(site)
+    waiting, _ = request(d, robot="w", crid="w", origin="1", destination="4", at_hall=False)
+    effects = d.set_mode(elevator_id="C0", mode=Mode.fire, reason="alarm", actor="panel", now=5.0)
+    failed = [e.ride for e in effects if isinstance(e, RideChanged) and e.ride.id == waiting.id]
+    assert failed[-1].state is RideState.failed
+    assert "no new rides start" in (failed[-1].failure_reason or "")
