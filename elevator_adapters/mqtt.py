@@ -24,8 +24,9 @@ import aiomqtt
 
 from broker.site import MqttAdapterSpec
 from elevator_adapters.base import AdapterOptions
-from elevator_adapters.client import Link, ProtocolClient
+from elevator_adapters.client import ProtocolClient
 from elevator_adapters.exceptions import ConnectionLost, DeviceUnavailable, ProtocolError
+from elevator_adapters.link import Link
 from elevator_adapters.protocol import LineError, decode_line
 
 __all__ = ["MqttAdapter", "MqttTopics"]

@@ -10,8 +10,9 @@ import asyncio
 import contextlib
 
 from elevator_adapters.base import AdapterOptions
-from elevator_adapters.client import Link, ProtocolClient
+from elevator_adapters.client import ProtocolClient
 from elevator_adapters.exceptions import ConnectionLost, DeviceUnavailable, ProtocolError
+from elevator_adapters.link import Link
 from elevator_adapters.protocol import MAX_LINE_BYTES, LineError, decode_line
 
 __all__ = ["TcpAdapter"]
