@@ -163,10 +163,8 @@ def open_adapter(spec: ElevatorSpec, *, options: AdapterOptions | None = None) -
     if isinstance(spec.adapter, TcpAdapterSpec):
         from elevator_adapters.tcp import TcpAdapter
 
-        return TcpAdapter(
-            spec.id, spec.adapter.host, spec.adapter.port, floors,
-            feedback=spec.feedback, options=options,
-        )  # fmt: skip
+        host, port = spec.adapter.host, spec.adapter.port
+        return TcpAdapter(spec.id, host, port, floors, feedback=spec.feedback, options=options)
     if isinstance(spec.adapter, MqttAdapterSpec):
         from elevator_adapters.mqtt import MqttAdapter
 

@@ -173,12 +173,15 @@ class ProtocolClient(ElevatorAdapter):
             try:
                 link = await asyncio.wait_for(self._open_link(), self.options.connect_timeout_s)
             except (AdapterError, TimeoutError) as exc:
-                reason = f"connect failed: {exc or type(exc).__name__}"
+                reason = f"connect failed: {str(exc) or type(exc).__name__}"
             else:
                 try:
                     reason = await self._run(link)
                 except (AdapterError, TimeoutError) as exc:
                     reason = str(exc) or type(exc).__name__
+                except Exception as exc:  # a bug here must not stop the reconnecting
+                    log.exception("%s: unexpected error on the connection", self.elevator_id)
+                    reason = f"internal error: {exc!r}"
                 finally:
                     with contextlib.suppress(AdapterError):
                         await link.close()
