@@ -39,7 +39,7 @@ class DeviceOptions:
     idle_timeout_s: float = 15.0  # a client silent this long is disconnected
     max_clients: int = 4
     max_bad_lines: int = 8  # consecutive rejected lines before the device hangs up
-    ack_delay_s: float = 0.0  # fault injection: wait this long before every reply
+    ack_delay_s: float = 0.0  # fault injection (TCP server): wait this long before every reply
 
 
 @dataclass(eq=False)

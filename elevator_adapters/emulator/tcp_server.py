@@ -25,6 +25,7 @@ class _Connection:
         self.writer = writer
         self.out: asyncio.Queue[str | None] = asyncio.Queue(maxsize=_OUT_QUEUE + 1)
         self.closing = False
+        self.closed = asyncio.Event()  # set with `closing`: wakes a reader delaying its reply
 
     def send(self, line: str) -> None:
         if self.closing:
@@ -38,11 +39,13 @@ class _Connection:
         """Close after the queued lines are written."""
         if not self.closing:
             self.closing = True
+            self.closed.set()
             self.out.put_nowait(None)
 
     def abort(self) -> None:
         if not self.closing:
             self.closing = True
+            self.closed.set()
             self.out.put_nowait(None)  # there is always room for it: see send()
         self.writer.transport.abort()
 
@@ -136,8 +139,11 @@ class DeviceServer:
                 return
             except (asyncio.IncompleteReadError, ConnectionError, OSError):
                 return
-            if self.device.options.ack_delay_s > 0:
-                await asyncio.sleep(self.device.options.ack_delay_s)
+            if self.device.options.ack_delay_s > 0:  # a slow device, unless it is cut off
+                with contextlib.suppress(TimeoutError):
+                    await asyncio.wait_for(conn.closed.wait(), self.device.options.ack_delay_s)
+                if conn.closing:
+                    return
             reply, fatal = self.device.handle(session, raw)
             conn.send(reply)
             self.device.emit_event()
