@@ -9,11 +9,14 @@ simulation reads it; the broker never does.
 from __future__ import annotations
 
 import json
+import logging
 from typing import Any
 
 from elevator_adapters.emulator.car import Car
 
 __all__ = ["TruthPublisher", "truth_key", "truth_of"]
+
+log = logging.getLogger(__name__)
 
 
 def truth_key(site: str, elevator_id: str) -> str:
@@ -51,7 +54,10 @@ class TruthPublisher:
         if changed or wall_now - self._last_wall >= self._period:
             self._last_sent, self._last_wall = truth, wall_now
             if self._publisher is not None:
-                self._publisher.put(json.dumps(truth).encode())
+                try:
+                    self._publisher.put(json.dumps(truth).encode())
+                except Exception as exc:  # zenoh.ZError: the emulator goes on without truth
+                    log.warning("%s: cannot publish the ground truth: %s", self.key, exc)
 
     def close(self) -> None:
         if self._publisher is not None:
