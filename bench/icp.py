@@ -8,10 +8,11 @@ filtered to >= 50,000 points), the same initial guesses (truth + N(0, 5 cm), N(0
 same correspondence distance (0.3 m, one gate for every method) and up to 60 iterations. One
 thread everywhere: BLAS/OpenMP pinned to 1 through the environment before numpy is imported,
 ``num_threads=1`` for small_gicp. Each method's map structure (our nearest-point grid,
-small_gicp's KdTree) is built once, outside the timing. Open3D's ``registration_icp`` builds a
-KDTreeFlann of the target inside every call and offers no way to pass one: its time is reported
-as measured and, as ``open3d_median_ms``, net of the separately timed tree build. The last line
-is a ``key=value`` summary.
+small_gicp's KdTree) is built once, outside the timing, and our numba kernel is compiled (or
+loaded from its cache) before it. Open3D's ``registration_icp`` builds a KDTreeFlann of the
+target inside every call and offers no way to pass one: its time is reported as measured and,
+as ``open3d_median_ms``, net of the separately timed tree build. The last line is a
+``key=value`` summary.
 """
 
 from __future__ import annotations
@@ -109,6 +110,9 @@ def main() -> int:
     start = time.perf_counter()
     grid = build_nearest_grid(point_map)
     grid_s = time.perf_counter() - start
+    start = time.perf_counter()
+    localise(grid, scans[0], guesses[0])  # compiles the ICP kernel, or loads numba's cache
+    compile_s = time.perf_counter() - start
     same_gate = IcpConfig(
         max_correspondence_m=GATE_M,
         final_correspondence_m=GATE_M,
@@ -135,7 +139,9 @@ def main() -> int:
     )
     notes = [
         f"our nearest-point grid: {grid.shape[0]}x{grid.shape[1]} cells, built in "
-        f"{grid_s:.1f} s, once"
+        f"{grid_s:.1f} s, once",
+        f"our compiled ICP kernel (numba) ready in {compile_s:.1f} s (compiled, or loaded from "
+        "its cache), once, before the timing",
     ]
 
     try:

@@ -6,8 +6,9 @@ the pose ``(R, t)`` minimising ``E(R, t) = sum_ij w_ij |r_i - (R d_j + t)|^2``, 
 correspondence gate, else 0 (an outlier: a closed door, a person, anything not in the map).
 
 Points are handled as complex numbers ``x + iy``: a rotation is a product by ``e^{i theta}``,
-and the 2D Kabsch solution is the argument of one complex dot product, so one iteration is a
-dozen vectorised operations on ``(L,)`` arrays.
+and the 2D Kabsch solution is the argument of one complex dot product, so one iteration is one
+compiled pass over the scan points that matches them and sums the pairs
+(`robot_agent.icp_kernel`), then a few complex scalar operations.
 
 The result says when not to trust the pose (`LostReason`): no usable points, too few matches,
 a jump away from the initial guess (divergence), no convergence, degenerate geometry (the
@@ -30,6 +31,7 @@ from numpy.typing import NDArray
 from robot_agent.consistency import see_through_fraction
 from robot_agent.elevator_geometry import Rectangles
 from robot_agent.errors import ScanError
+from robot_agent.icp_kernel import NO_MATCH, InlierSums, active_statistics, match_and_sum
 from robot_agent.nearest import NearestPointGrid
 from robot_agent.se2 import transform_points, wrap_angle
 
@@ -114,7 +116,8 @@ def localise(
         raise ScanError(f"scan points must have shape (L, 2), got {points.shape}")
     if guess.shape != (3,) or not np.isfinite(guess).all():
         raise ScanError(f"the initial pose must be 3 finite numbers, got {guess}")
-    points = points[np.isfinite(points).all(axis=1)]
+    if not np.isfinite(points).all():  # (the common all-finite scan skips the copy)
+        points = points[np.isfinite(points).all(axis=1)]
     if ignore and points.shape[0]:
         placed = transform_points(guess, points)
         inside = np.any([zone.inside_any(placed) for zone in ignore], axis=0)
@@ -129,25 +132,16 @@ def localise(
     previous: tuple[complex, float] | None = None  # last parameter change, for extrapolation
     converged = False
     iteration = 0
-    index = np.empty(0, dtype=np.intp)
-    inlier = distance = np.empty(0)
+    # per scan point: its map point r_i (NO_MATCH when w_ij = 0) and the distance to it
+    index = np.full(scan.shape[0], NO_MATCH, dtype=np.intp)
+    distance = np.full(scan.shape[0], np.inf)
     for iteration in range(1, config.max_iterations + 1):  # noqa: B007 (reported below)
-        scan_in_map = rot * scan + trans  # R d_j + t
-        # r_i closest to R d_j + t, the residual r_i - (R d_j + t) and its length
-        index, residual, distance = grid.closest(scan_in_map)
-        inlier = distance < gate  # w_ij = 1; 0 for outliers
-        p, r = scan_in_map[inlier], residual[inlier]
-        n = p.shape[0]
-        if n < 3:
+        # r_i closest to R d_j + t, within the gate (w_ij = 1), and the sums over those pairs
+        sums = match_and_sum(grid, scan, rot, trans, gate, index, distance)
+        if sums.n < 3:
             break
-        # (R', t') = argmin sum w_ij |r_i - (R' p_j + t')|^2, closed form (2D Kabsch):
-        # R' = arg of sum conj(p_j - p_mean) (q_j - q_mean) with q_j = p_j + r_j
-        # (scalars as Python complex: numpy scalar arithmetic costs more than the arrays here)
-        p_sum, r_sum = complex(p.sum()), complex(r.sum())
-        spread = np.vdot(p, p).real - abs(p_sum) ** 2 / n  # sum |p_j - p_mean|^2
-        h = spread + complex(np.vdot(p, r)) - p_sum.conjugate() * r_sum / n
-        step_rot = h / abs(h) if h != 0 else 1.0 + 0j
-        step_trans = (p_sum + r_sum) / n - step_rot * p_sum / n  # q_mean - R' p_mean
+        # (R', t') = argmin sum w_ij |r_i - (R' (R d_j + t) + t')|^2, in closed form (2D Kabsch)
+        step_rot, step_trans = _kabsch_step(sums)
         rot, new_trans = step_rot * rot, step_rot * trans + step_trans
         change = (new_trans - trans, cmath.phase(step_rot))
         trans = new_trans
@@ -171,7 +165,6 @@ def localise(
         grid,
         index,
         distance,
-        inlier,
         rot,
         trans,
         guess,
@@ -185,6 +178,18 @@ def localise(
         if see_through > config.max_see_through:
             return replace(result, lost_reason=LostReason.SEES_THROUGH_WALLS)
     return result
+
+
+def _kabsch_step(sums: InlierSums) -> tuple[complex, complex]:
+    """``(R', t') = argmin sum w_ij |r_i - (R' p_j + t')|^2`` in closed form (2D Kabsch), from
+    the inlier sums of `match_and_sum`: ``R'`` is the argument of
+    ``h = sum conj(p_j - p_mean) (q_j - q_mean)`` with ``q_j = p_j + r_j``, ``t' = q_mean -
+    R' p_mean``. (Python complex scalars: NumPy scalar arithmetic would cost more here.)"""
+    n, p_sum, r_sum = sums.n, sums.p, sums.r
+    spread = sums.pp - abs(p_sum) ** 2 / n  # sum |p_j - p_mean|^2
+    h = spread + sums.pr - p_sum.conjugate() * r_sum / n
+    step_rot = h / abs(h) if h != 0 else 1.0 + 0j
+    return step_rot, (p_sum + r_sum) / n - step_rot * p_sum / n
 
 
 def _extrapolation_gain(
@@ -205,9 +210,8 @@ def _extrapolation_gain(
 
 def _assess(
     grid: NearestPointGrid,
-    index: NDArray[np.int32],
+    index: NDArray[np.intp],
     distance: FloatArray,
-    inlier: NDArray[np.bool_],
     rot: complex,
     trans: complex,
     guess: FloatArray,
@@ -217,17 +221,14 @@ def _assess(
     config: IcpConfig,
 ) -> IcpResult:
     """The checks that make a pose trustworthy, on the last iteration's correspondences."""
-    active = int(np.count_nonzero(inlier))
-    mean_distance = float(distance[inlier].mean()) if active else float("nan")
-    normals = grid.normals.take(index[inlier], axis=0)  # (A, 2)
-    (sxx, sxy), (_, syy) = normals.T @ normals  # sum n n^T over the active points
-    # eigen-decomposition of the symmetric 2 x 2 information matrix, in closed form
-    half_trace, root = (sxx + syy) / 2, float(np.hypot((sxx - syy) / 2, sxy))
+    active, mean_distance, (sxx, sxy, syy) = active_statistics(grid, index, distance)
+    # eigen-decomposition of the symmetric 2 x 2 information matrix sum n n^T, in closed form
+    half_trace, root = (sxx + syy) / 2, math.hypot((sxx - syy) / 2, sxy)
     weak = half_trace - root
-    angle = 0.5 * np.arctan2(2 * sxy, sxx - syy) + np.pi / 2  # direction of the weak eigenvalue
-    estimate = np.array([trans.real, trans.imag, float(np.angle(rot))])
-    jump_m = float(np.hypot(*(estimate[:2] - guess[:2])))
-    jump_rad = abs(float(wrap_angle(estimate[2] - guess[2])))
+    angle = 0.5 * math.atan2(2 * sxy, sxx - syy) + math.pi / 2  # direction of the weak one
+    estimate = np.array([trans.real, trans.imag, cmath.phase(rot)])
+    jump_m = abs(trans - complex(guess[0], guess[1]))
+    jump_rad = abs(wrap_angle(estimate[2] - guess[2]))
 
     reason: LostReason | None = None
     if active < max(config.min_active_points, config.min_active_fraction * scan_points):
@@ -245,8 +246,8 @@ def _assess(
         mean_inlier_distance_m=mean_distance,
         iterations=iterations,
         converged=converged,
-        weak_constraint=float(weak),
-        weak_direction=np.array([np.cos(angle), np.sin(angle)]),
+        weak_constraint=weak,
+        weak_direction=np.array([math.cos(angle), math.sin(angle)]),
         lost_reason=reason,
     )
 

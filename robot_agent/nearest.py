@@ -73,6 +73,7 @@ class NearestPointGrid:
         (as close as an exact search for 997 points in 1000, measured on the example floor).
         A point off the grid lands on a wrong cell (``clip``), whose point is a real map point
         or the sentinel: either way farther than the margin, so never a match.
+        The ICP does the same lookup compiled, fused with its sums (`robot_agent.icp_kernel`).
         """
         uv = (points_c * (1.0 / self.cell_m) + self.corner_offset).view(np.float64)
         ij = uv.astype(np.intp)

@@ -1,0 +1,159 @@
+"""The compiled pass of one ICP iteration (`robot_agent.icp`): match every scan point, sum.
+
+One point-to-point iteration on a 1081-point scan is a few microseconds of arithmetic, but as
+NumPy array operations it was 25-35 calls on ``(L,)`` and ``(L, 4)`` temporaries (gathers,
+abs, argmin, boolean indexing), ~80 us in all, the overhead of each call outweighing its work.
+`match_and_sum` does the same in one compiled pass over the scan points, ~20 us: for each point
+``d_j`` it forms ``p_j = R d_j + t``, finds the closest map point ``r_i`` among the 2 x 2 grid
+cells around it (as `NearestPointGrid.closest` does), applies the gate (``w_ij``) and adds the
+pair to the five sums from which the closed-form (2D Kabsch) step follows. Only the loop over
+the points is compiled; the ICP itself stays in Python, in `robot_agent.icp.localise`.
+
+numba compiles these functions at their first call in a process (about a second) and caches
+the machine code (``cache=True``) in ``__pycache__`` beside this file, or, where that is not
+writable, in the user's cache directory (numba's fallback; ``NUMBA_CACHE_DIR`` overrides
+both): later processes load it in a fraction of a second. Nothing is compiled at import.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+from numba import njit
+from numpy.typing import NDArray
+
+from robot_agent.nearest import NearestPointGrid
+
+__all__ = ["NO_MATCH", "InlierSums", "active_statistics", "match_and_sum"]
+
+NO_MATCH = -1  # the index of a scan point with no map point within the gate (w_ij = 0)
+
+
+class InlierSums(NamedTuple):
+    """Sums over the inliers ``j`` (``w_ij = 1``) of ``p_j = R d_j + t`` and of the residuals
+    ``r_j = r_i - p_j``: ``n``, ``sum p_j``, ``sum r_j``, ``sum |p_j|^2``, ``sum conj(p_j) r_j``."""
+
+    n: int
+    p: complex
+    r: complex
+    pp: float
+    pr: complex
+
+
+def match_and_sum(
+    grid: NearestPointGrid,
+    scan: NDArray[np.complex128],
+    rot: complex,
+    trans: complex,
+    gate: float,
+    index_out: NDArray[np.intp],
+    distance_out: NDArray[np.float64],
+) -> InlierSums:
+    """Match the scan points ``(L,)`` (sensor frame, ``x + iy``) placed by ``(rot, trans)``
+    to their closest map points and sum over the pairs closer than `gate`.
+
+    Writes, per scan point, the index of its map point (`NO_MATCH` beyond the gate) into
+    `index_out` ``(L,)`` and the distance to it into `distance_out` ``(L,)`` (infinite for a
+    point off the grid, whose map points are all farther than the grid's margin).
+    """
+    return InlierSums(
+        *_match_and_sum(
+            scan,
+            rot,
+            trans,
+            gate,
+            grid.points_c,
+            grid.nearest,
+            grid.shape[0],
+            grid.shape[1],
+            1.0 / grid.cell_m,
+            grid.corner_offset,
+            index_out,
+            distance_out,
+        )
+    )
+
+
+def active_statistics(
+    grid: NearestPointGrid, index: NDArray[np.intp], distance: NDArray[np.float64]
+) -> tuple[int, float, tuple[float, float, float]]:
+    """Over the matched points of `match_and_sum`'s `index_out` and `distance_out` ``(L,)``:
+    their number, their mean distance (NaN for none) and the information matrix of their map
+    normals, ``sum n n^T`` as ``(xx, xy, yy)``."""
+    active, distance_sum, sxx, sxy, syy = _active_statistics(grid.normals, index, distance)
+    mean = distance_sum / active if active else math.nan
+    return active, mean, (sxx, sxy, syy)
+
+
+@njit(cache=True, nogil=True)
+def _match_and_sum(
+    scan, rot, trans, gate, points_c, nearest, nx, ny, inv_cell, corner_offset, index_out, out_d
+):  # pragma: no cover (compiled; tested against the NumPy reference)
+    # unsigned indices: numba guards each signed index against wrapping around, a few
+    # instructions on every gather's critical path (a quarter of the pass); these are >= 0
+    if nearest.itemsize != 4:
+        raise TypeError("the grid's nearest-point indices must be int32")
+    nearest_u, row, one = nearest.view(np.uint32), np.uint64(ny), np.uint64(1)
+    n, p_sum, r_sum, pp, pr = 0, 0j, 0j, 0.0, 0j
+    for j in range(scan.shape[0]):
+        p = rot * scan[j] + trans  # R d_j + t
+        uv = p * inv_cell + corner_offset  # lower-left of the 2 x 2 cells, in cells
+        best, best_d2 = np.uint32(0), math.inf
+        if 0.0 <= uv.real < nx - 1 and 0.0 <= uv.imag < ny - 1:  # else: off the grid
+            corner = np.uint64(uv.real) * row + np.uint64(uv.imag)
+            best, best_d2 = _closest_of(
+                p,
+                points_c,
+                nearest_u[corner],
+                nearest_u[corner + one],
+                nearest_u[corner + row],
+                nearest_u[corner + row + one],
+            )
+        distance = math.sqrt(best_d2)
+        out_d[j] = distance
+        if distance < gate:  # w_ij = 1
+            r = points_c[best] - p  # r_i - (R d_j + t)
+            index_out[j] = best
+            n += 1
+            p_sum += p
+            r_sum += r
+            pp += p.real * p.real + p.imag * p.imag
+            pr += p.conjugate() * r
+        else:
+            index_out[j] = NO_MATCH
+    return n, p_sum, r_sum, pp, pr
+
+
+@njit(inline="always")
+def _closest_of(p, points_c, k0, k1, k2, k3):  # pragma: no cover (compiled)
+    """The closest of four map points to ``p`` and its squared distance, by a tournament of
+    selects (no branch on the loaded data: a mispredicted one costs more than the comparison);
+    a tie goes to the first, as ``argmin`` does."""
+    d0, d1 = _squared_distance(points_c[k0], p), _squared_distance(points_c[k1], p)
+    d2, d3 = _squared_distance(points_c[k2], p), _squared_distance(points_c[k3], p)
+    k01, k23 = k1 if d1 < d0 else k0, k3 if d3 < d2 else k2
+    d01, d23 = min(d0, d1), min(d2, d3)
+    return (k23 if d23 < d01 else k01), min(d01, d23)
+
+
+@njit(inline="always")
+def _squared_distance(a, b):  # pragma: no cover (compiled)
+    d = a - b
+    return d.real * d.real + d.imag * d.imag
+
+
+@njit(cache=True, nogil=True)
+def _active_statistics(normals, index, distance):  # pragma: no cover (compiled)
+    active, distance_sum, sxx, sxy, syy = 0, 0.0, 0.0, 0.0, 0.0
+    for j in range(index.shape[0]):
+        k = index[j]
+        if k != NO_MATCH:
+            x, y = normals[k, 0], normals[k, 1]
+            active += 1
+            distance_sum += distance[j]
+            sxx += x * x
+            sxy += x * y
+            syy += y * y
+    return active, distance_sum, sxx, sxy, syy
