@@ -56,7 +56,7 @@ from elevator_adapters.protocol import (
     parse_device_line,
 )
 
-__all__ = ["Link", "LinkState", "ProtocolClient"]  # Link and LinkState are re-exported
+__all__ = ["ProtocolClient"]
 
 log = logging.getLogger(__name__)
 
