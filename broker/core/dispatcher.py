@@ -54,7 +54,7 @@ from broker.core.errors import (
 from broker.core.floors import Displacement, Feedback, Sighting, arrived
 from broker.core.holds import HoldCaps
 from broker.core.planner import Load, Stop, fits, insert_ride, remove_ride
-from broker.core.ride import Ride, RideEvent, RideState, advance, new_ride
+from broker.core.ride import Ride, RideEvent, RideState, advance, can, new_ride
 from broker.site import Site
 
 BROKER = "broker"
@@ -831,8 +831,6 @@ class Dispatcher:
 
     @staticmethod
     def _check(ride: Ride, event: RideEvent) -> None:
-        from broker.core.ride import can
-
         if not can(ride, event):
             raise IllegalTransition(ride_id=ride.id, state=ride.state, event=event)
 
