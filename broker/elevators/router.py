@@ -7,12 +7,11 @@ from typing import Annotated
 from fastapi import APIRouter, Depends
 from sqlalchemy.ext.asyncio import AsyncSession
 
-from broker.audit.service import record
 from broker.auth.dependencies import get_session, require_operator, require_robot_or_operator
 from broker.auth.service import Principal
 from broker.core.errors import UnknownElevator
-from broker.elevators.models import ElevatorRow
 from broker.elevators.schemas import ElevatorOut, ModeIn, QueueOut
+from broker.elevators.service import save_mode
 from broker.engine import Engine
 from broker.live import LiveStore
 from broker.rides.schemas import RideOut
@@ -83,16 +82,8 @@ async def set_mode(
     if elevator_id not in engine.dispatcher.cars:
         raise UnknownElevator(elevator_id)
     actor = f"operator:{principal.subject}"
-    row = await session.get(ElevatorRow, elevator_id) or ElevatorRow(id=elevator_id)
-    session.add(row)
-    previous = row.mode
-    row.mode, row.mode_reason = body.mode.value, body.reason or None
-    await record(
-        session,
-        actor=actor,
-        action="elevator.mode",
-        target=elevator_id,
-        detail={"from": previous, "to": body.mode.value, "reason": body.reason},
+    await save_mode(
+        session, elevator_id=elevator_id, mode=body.mode, reason=body.reason, actor=actor
     )
     await session.commit()
     await engine.step(

@@ -1,0 +1,28 @@
+"""Elevators in the database: the operating mode that survives a restart, and its audit."""
+
+from __future__ import annotations
+
+from sqlalchemy.ext.asyncio import AsyncSession
+
+from broker.audit.service import record
+from broker.core.car import Mode
+from broker.elevators.models import ElevatorRow
+
+
+async def save_mode(
+    session: AsyncSession, *, elevator_id: str, mode: Mode, reason: str, actor: str
+) -> None:
+    """Store the car's new mode and write who changed it from what, and why (not committed)."""
+    row = await session.get(ElevatorRow, elevator_id)
+    if row is None:
+        row = ElevatorRow(id=elevator_id)
+        session.add(row)
+    previous = row.mode or Mode.normal.value
+    row.mode, row.mode_reason = mode.value, reason or None
+    await record(
+        session,
+        actor=actor,
+        action="elevator.mode",
+        target=elevator_id,
+        detail={"from": previous, "to": mode.value, "reason": reason},
+    )
