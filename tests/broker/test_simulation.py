@@ -1,0 +1,41 @@
+"""The dispatcher's promises on the emulator's own car model and people, in simulated time."""
+
+from __future__ import annotations
+
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from broker.simulation import simulate, tower
+
+
+@settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(
+    seed=st.integers(0, 1000),
+    policy=st.sampled_from(["shared", "fcfs_exclusive"]),
+    cars=st.integers(1, 2),
+    robots=st.integers(1, 4),
+    people=st.sampled_from([0.0, 1.0, 3.0]),
+    barometer=st.sampled_from([None, 0.3]),
+)
+def test_every_ride_ends_on_its_floor_within_capacity(
+    seed, policy, cars, robots, people, barometer
+) -> None:
+    site = tower(cars, 6, robots_per_car=2)
+    result = simulate(
+        site, policy, robots=robots, rides=robots * 3, people=people, seed=seed, barometer=barometer
+    )
+    assert result.failed == 0  # every mission leg was ridden
+    assert len(result.journeys) == robots * 3
+    assert result.wrong_floor == 0  # the paper's failure: never
+    assert result.done == robots * 3
+    assert result.max_aboard <= (1 if policy == "fcfs_exclusive" else 2)
+
+
+def test_the_papers_procedure_does_leave_robots_on_wrong_floors() -> None:
+    """The same world without the broker: the failure the broker removes is really there."""
+    result = simulate(tower(1, 6), "paper", robots=1, rides=20, people=3.0, seed=2)
+    assert len(result.journeys) == 20
+    assert result.wrong_floor > 0
+    broker = simulate(tower(1, 6), "shared", robots=1, rides=20, people=3.0, seed=2)
+    assert broker.wrong_floor == 0
+    assert broker.stays > 0  # it did meet intermediate stops, and stayed in
