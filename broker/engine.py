@@ -74,6 +74,8 @@ def car_view(car: Car, dispatcher: Dispatcher) -> dict[str, Any]:
         "phase": car.phase.value,
         "door": car.door.value,
         "door_held": car.door_held,
+        "pressed_floors": sorted(car.asked),
+        "motion": car.motion,
         "holders": sorted(car.holds.grants),
         "floor": {
             "value": estimate.value,

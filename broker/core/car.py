@@ -108,6 +108,16 @@ class Car:
         return self.commandable and self.health == "connected" and self.mode is Mode.normal
 
     @property
+    def motion(self) -> str:
+        """``stopped`` while its door is seen open (a car never moves with an open door),
+        ``travelling`` once the door closed on a trip to a pressed floor, else ``unknown``."""
+        if self.door in (DoorState.opening, DoorState.open, DoorState.closing):
+            return "stopped"
+        if self.door is DoorState.closed and self.phase is Phase.travelling:
+            return "travelling"
+        return "unknown"
+
+    @property
     def floor(self) -> FloorEstimate:
         return self.estimator.estimate()
 

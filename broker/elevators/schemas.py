@@ -42,7 +42,14 @@ class ElevatorOut(BaseModel):
     assignable: bool = Field(description="new rides may be given to this car now")
     phase: str = Field(description="idle, travelling (to the next stop) or at_stop")
     door: str
-    door_held: bool
+    door_held: bool = Field(description="the broker holds the door-open button")
+    pressed_floors: list[str] = Field(
+        description="floor buttons the broker pressed that the car has not served yet"
+    )
+    motion: str = Field(
+        description="stopped (door seen open), travelling (door closed, bound for a pressed "
+        "floor) or unknown"
+    )
     holders: list[str] = Field(description="rides holding the door now")
     floor: FloorEstimateOut
     capacity: CapacityOut

@@ -113,6 +113,9 @@ async def test_a_ride_requested_over_http_is_queued_assigned_and_idempotent(brok
         )
         assert illegal.status_code == 409
         assert illegal.json()["error"]["state"] == "car_called"
+    car_view = (await admin.get("/api/v1/elevators/E1")).json()
+    assert car_view["pressed_floors"] == ["2"]
+    assert car_view["phase"] == "travelling"
     queue = (await admin.get("/api/v1/elevators/E1/queue")).json()
     assert queue["plan"][0] == {"floor": "2", "pickups": [ride["id"]], "dropoffs": []}
     assert [r["id"] for r in queue["rides"]] == [ride["id"]]
