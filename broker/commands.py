@@ -19,6 +19,7 @@ from sqlalchemy import exc as sa_exc
 from sqlalchemy.engine import make_url
 from sqlalchemy.ext.asyncio import AsyncSession
 
+from broker.audit.service import record
 from broker.auth import service as auth
 from broker.cli import CommandError
 from broker.config import get_settings
@@ -133,6 +134,10 @@ def _migrate(args: argparse.Namespace) -> int:
     return 0
 
 
+# who did it, in the audit log, for what the command line does (it runs on the broker's host)
+CLI_ACTOR = "cli"
+
+
 # --- token -----------------------------------------------------------------------------------
 
 
@@ -152,6 +157,13 @@ def _token_create(args: argparse.Namespace) -> int:
             row, token = await auth.create_credential(
                 session, kind="operator", subject=args.operator, role=args.role
             )
+        await record(
+            session,
+            actor=CLI_ACTOR,
+            action="token.create",
+            target=f"{row.kind}:{row.subject}",
+            detail={"credential_id": row.id, "role": row.role, "prefix": row.token_prefix},
+        )
         return row.id, token
 
     try:
@@ -194,7 +206,16 @@ def _token_list(args: argparse.Namespace) -> int:
 
 def _token_revoke(args: argparse.Namespace) -> int:
     async def revoke(session: AsyncSession) -> bool:
-        return await auth.revoke(session, credential_id=args.id) is not None
+        row = await auth.revoke(session, credential_id=args.id)
+        if row is not None:
+            await record(
+                session,
+                actor=CLI_ACTOR,
+                action="token.revoke",
+                target=f"{row.kind}:{row.subject}",
+                detail={"credential_id": row.id},
+            )
+        return row is not None
 
     if not _run(_with_session(_database_url(args), revoke)):
         raise CommandError(f"no credential with id {args.id}")

@@ -123,3 +123,33 @@ def test_unreachable_database_is_one_line(capsys: pytest.CaptureFixture[str]) ->
     status, out, err = _run(["token", "list", "--database-url", url], capsys)
     assert (status, out) == (2, "")
     assert len(err.splitlines()) == 1 and "cannot use the database" in err
+
+
+def test_tokens_created_and_revoked_are_audited(
+    empty_database_url: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    db = ["--database-url", empty_database_url]
+    assert _run(["token", "create", "--operator", "ana", "--role", "admin", *db], capsys)[0] == 0
+    assert _run(["token", "create", "--robot", "amr-1", *db], capsys)[0] == 0
+    assert _run(["token", "revoke", "1", *db], capsys)[0] == 0
+    status, _, err = _run(["token", "create", "--robot", "bad id!", *db], capsys)
+    assert status == 2 and "robot id 'bad id!'" in err
+
+    async def audit() -> list[tuple[str, str, str]]:
+        from sqlalchemy import select
+
+        from broker.audit.models import AuditRow
+
+        engine = create_engine(empty_database_url)
+        try:
+            async with create_sessionmaker(engine)() as session:
+                rows = await session.scalars(select(AuditRow).order_by(AuditRow.id))
+                return [(r.actor, r.action, r.target) for r in rows]
+        finally:
+            await engine.dispose()
+
+    assert asyncio.run(audit()) == [
+        ("cli", "token.create", "operator:ana"),
+        ("cli", "token.create", "robot:amr-1"),
+        ("cli", "token.revoke", "operator:ana"),
+    ]
