@@ -182,12 +182,10 @@ class Engine:
 
     async def _apply(self, effects: list[Effect]) -> None:
         changed_cars: dict[str, None] = {}
-        changed_rides: dict[str, Ride] = {}
         ride_changes: list[Ride] = []
         for effect in effects:
             match effect:
                 case RideChanged(ride):
-                    changed_rides[ride.id] = ride
                     ride_changes.append(ride)
                 case CarChanged(car_id):
                     changed_cars[car_id] = None
@@ -196,7 +194,7 @@ class Engine:
                     if queue is not None:
                         queue.put_nowait(effect)
                     changed_cars[effect.elevator_id] = None
-        self._unsaved.update(changed_rides)
+        self._unsaved.update((ride.id, ride) for ride in ride_changes)  # the last of each
         await self._save()
         for ride in ride_changes:  # every change, in order, for the event stream
             self._bus.publish("ride", RideOut.of(ride).model_dump(mode="json"))
@@ -278,3 +276,5 @@ class Engine:
                         await adapter.release_door()
             except AdapterError as exc:  # its health change reaches the dispatcher by _watch
                 log.warning("%s: %s failed: %s", car_id, type(command).__name__, exc)
+            except Exception:  # a bug in one adapter must not stop this car's commands
+                log.exception("%s: %s raised", car_id, type(command).__name__)
