@@ -10,7 +10,6 @@ watches each adapter's health and feedback, and on start resumes the rides a pre
 from __future__ import annotations
 
 import asyncio
-import contextlib
 import logging
 import time
 import uuid
@@ -44,6 +43,7 @@ from broker.rides.schemas import RideOut
 from broker.site import Site
 from elevator_adapters.base import ElevatorAdapter
 from elevator_adapters.exceptions import AdapterError
+from elevator_adapters.tasks import cancel_and_wait
 
 log = logging.getLogger(__name__)
 
@@ -156,11 +156,7 @@ class Engine:
         )
 
     async def stop(self) -> None:
-        for task in self._tasks:
-            task.cancel()
-        for task in self._tasks:
-            with contextlib.suppress(asyncio.CancelledError):
-                await task
+        await cancel_and_wait(*self._tasks)
         self._tasks.clear()
         for adapter in self._adapters.values():
             await adapter.aclose()

@@ -56,7 +56,8 @@ async def events(
             reported = 0
             while not await request.is_disconnected():
                 try:
-                    event = await asyncio.wait_for(subscription.next(), KEEPALIVE_S)
+                    async with asyncio.timeout(KEEPALIVE_S):
+                        event = await subscription.next()
                 except TimeoutError:
                     yield ": keepalive\n\n"
                     continue

@@ -69,7 +69,8 @@ class Connection:
         future: asyncio.Future[Reply] = asyncio.get_running_loop().create_future()
         await self._send(verb, args, future)
         try:
-            reply = await asyncio.wait_for(future, self._timeout_s)
+            async with asyncio.timeout(self._timeout_s):
+                reply = await future
         except TimeoutError as exc:
             raise CommandTimeout(f"no reply to {verb} within {self._timeout_s:g} s") from exc
         if reply.kind == "ERR":

@@ -55,6 +55,7 @@ from elevator_adapters.protocol import (
     Verb,
     parse_device_line,
 )
+from elevator_adapters.tasks import cancel_and_wait
 
 __all__ = ["ProtocolClient"]
 
@@ -129,8 +130,7 @@ class ProtocolClient(ElevatorAdapter):
         if self._unavailable_timer is not None:
             self._unavailable_timer.cancel()
         if self._supervisor is not None:
-            self._supervisor.cancel()
-            await asyncio.wait([self._supervisor])
+            await cancel_and_wait(self._supervisor)
             self.link_state = LinkState.CLOSED
         self._fail_queued(AdapterClosed(f"{self.elevator_id}: adapter closed"))
         self._hub.update(health=AdapterHealth.CLOSED, door_held=False)
@@ -152,7 +152,8 @@ class ProtocolClient(ElevatorAdapter):
             ) from None
         timeout = self.options.command_timeout_s
         try:
-            reply = await asyncio.wait_for(command.future, timeout)
+            async with asyncio.timeout(timeout):
+                reply = await command.future
         except TimeoutError as exc:
             if command.sent:  # sent and never answered: the connection is not to be trusted
                 self._drop(f"no reply to {verb} within {timeout:g} s")
@@ -171,7 +172,8 @@ class ProtocolClient(ElevatorAdapter):
             self.link_state = LinkState.CONNECTING
             reason = "closed by the device"
             try:
-                link = await asyncio.wait_for(self._open_link(), self.options.connect_timeout_s)
+                async with asyncio.timeout(self.options.connect_timeout_s):
+                    link = await self._open_link()
             except (AdapterError, TimeoutError) as exc:
                 reason = f"connect failed: {str(exc) or type(exc).__name__}"
             else:
@@ -199,7 +201,9 @@ class ProtocolClient(ElevatorAdapter):
         self.link_state = LinkState.HANDSHAKING
         timeout = self.options.connect_timeout_s
         try:
-            greeting = parse_device_line(await asyncio.wait_for(link.receive(), timeout))
+            async with asyncio.timeout(timeout):
+                line = await link.receive()
+            greeting = parse_device_line(line)
         except TimeoutError as exc:
             raise CommandTimeout(f"the device did not greet within {timeout:g} s") from exc
         except ValueError as exc:
@@ -233,9 +237,7 @@ class ProtocolClient(ElevatorAdapter):
             first = done.pop()
             return first.result() if first is conn.dead else str(first.exception() or "ended")
         finally:
-            for task in tasks:
-                task.cancel()
-            await asyncio.gather(*tasks, return_exceptions=True)
+            await cancel_and_wait(*tasks)
 
     async def _maintain(self, conn: Connection) -> None:
         """Keepalive, and the renewal of a held door before the device lets it go."""

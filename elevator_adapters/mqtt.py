@@ -28,6 +28,7 @@ from elevator_adapters.client import ProtocolClient
 from elevator_adapters.exceptions import ConnectionLost, DeviceUnavailable, ProtocolError
 from elevator_adapters.link import Link
 from elevator_adapters.protocol import LineError, decode_line
+from elevator_adapters.tasks import cancel_and_wait
 
 __all__ = ["MqttAdapter", "MqttTopics"]
 
@@ -93,8 +94,7 @@ class _MqttLink(Link):
         return item
 
     async def close(self) -> None:
-        self._pump.cancel()
-        await asyncio.wait([self._pump])  # unlike awaiting it, never swallows our own cancel
+        await cancel_and_wait(self._pump)
         with contextlib.suppress(aiomqtt.MqttError):
             await self._client.publish(self._topics.client(self._id), OFFLINE.encode(), qos=QOS)
         with contextlib.suppress(aiomqtt.MqttError):

@@ -19,6 +19,7 @@ from broker.site import MqttAdapterSpec
 from elevator_adapters.emulator.device import Device, DeviceSession
 from elevator_adapters.mqtt import OFFLINE, QOS, MqttTopics
 from elevator_adapters.protocol import MAX_LINE_BYTES
+from elevator_adapters.tasks import cancel_and_wait
 
 __all__ = ["MqttDevice"]
 
@@ -61,9 +62,7 @@ class MqttDevice:
         for session in self._sessions.values():
             self.device.close_session(session)
         self._sessions.clear()
-        for task in self._tasks:
-            task.cancel()
-        await asyncio.gather(*self._tasks, return_exceptions=True)
+        await cancel_and_wait(*self._tasks)
         if self._client is not None:
             with contextlib.suppress(aiomqtt.MqttError):
                 await self._client.publish(self.topics.status, b"", qos=QOS, retain=True)

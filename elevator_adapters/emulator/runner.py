@@ -23,6 +23,7 @@ from elevator_adapters.emulator.simulation import CarSimulation
 from elevator_adapters.emulator.tcp_server import DeviceServer
 from elevator_adapters.emulator.truth import TruthPublisher
 from elevator_adapters.exceptions import EmulatorError
+from elevator_adapters.tasks import cancel_and_wait
 
 __all__ = ["EmulatedCar", "Emulator", "car_params"]
 
@@ -162,8 +163,7 @@ class Emulator:
 
     async def aclose(self) -> None:
         if self._ticker is not None:
-            self._ticker.cancel()
-            await asyncio.wait([self._ticker])
+            await cancel_and_wait(self._ticker)
             self._ticker = None
         for emulated in self.cars.values():
             if emulated.server is not None:

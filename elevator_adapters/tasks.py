@@ -1,0 +1,28 @@
+"""Stopping background tasks for sure.
+
+In Python 3.11 `asyncio.wait_for` can swallow a cancellation that arrives just as the operation
+it waits for completes (CPython gh-86296, fixed in 3.12). aiomqtt waits for every round trip to
+the MQTT broker that way, so a task cancelled during a publish may carry on to its next await
+and never end: a clean stop would then hang. `cancel_and_wait` cancels again until every task
+has ended; our own code waits with `asyncio.timeout`, which has no such gap.
+"""
+
+from __future__ import annotations
+
+import asyncio
+from typing import Any
+
+__all__ = ["cancel_and_wait"]
+
+
+async def cancel_and_wait(*tasks: asyncio.Task[Any] | None, retry_s: float = 0.2) -> None:
+    """Cancel the tasks and wait until all have ended, cancelling again those that carry on.
+    Their exceptions are retrieved (and dropped): a stopped task's failure is not news."""
+    pending = {task for task in tasks if task is not None and not task.done()}
+    while pending:
+        for task in pending:
+            task.cancel()
+        _, pending = await asyncio.wait(pending, timeout=retry_s)
+    for task in tasks:
+        if task is not None and not task.cancelled():
+            task.exception()
