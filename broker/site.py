@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
-from typing import Annotated, Literal
+from typing import Annotated, Any, Literal
 
 import yaml
 from pydantic import (
@@ -210,15 +210,21 @@ def _problem(err: dict) -> str:
     return f"{location}: {message}" if location else message
 
 
+def read_yaml(path: Path, *, what: str, error: type[Exception]) -> Any:
+    """The parsed YAML document of `path`; `error` naming the file when it cannot be read
+    (``site.yaml: cannot read the site file: No such file or directory``) or parsed."""
+    try:
+        return yaml.safe_load(path.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise error(f"{path}: cannot read the {what}: {exc.strerror}") from exc
+    except yaml.YAMLError as exc:
+        raise error(f"{path}: not valid YAML: {exc}") from exc
+
+
 def load_site(path: str | Path) -> Site:
     """Read and validate a site file. Raises `SiteFileError` naming the file and the field."""
     path = Path(path)
-    try:
-        raw = yaml.safe_load(path.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise SiteFileError(f"{path}: cannot read the site file: {exc.strerror}") from exc
-    except yaml.YAMLError as exc:
-        raise SiteFileError(f"{path}: not valid YAML: {exc}") from exc
+    raw = read_yaml(path, what="site file", error=SiteFileError)
     if not isinstance(raw, dict):
         raise SiteFileError(f"{path}: the site file must be a mapping at the top level")
     # top-level keys starting with "x-" are free for YAML anchors, as in docker-compose files

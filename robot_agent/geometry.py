@@ -21,10 +21,10 @@ from pathlib import Path
 from typing import Literal
 
 import numpy as np
-import yaml
 from numpy.typing import NDArray
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
+from broker.site import read_yaml
 from robot_agent.errors import GeometryError
 
 __all__ = ["GEOMETRY_FORMAT", "FloorGeometry", "load_geometry", "parse_geometry"]
@@ -95,10 +95,5 @@ def parse_geometry(raw: object, *, where: str = "geometry") -> FloorGeometry:
 def load_geometry(path: str | Path) -> FloorGeometry:
     """Read and validate a floor geometry file."""
     path = Path(path)
-    try:
-        raw = yaml.safe_load(path.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise GeometryError(f"{path}: cannot read the geometry file: {exc.strerror}") from exc
-    except yaml.YAMLError as exc:
-        raise GeometryError(f"{path}: not valid YAML: {exc}") from exc
+    raw = read_yaml(path, what="geometry file", error=GeometryError)
     return parse_geometry(raw, where=str(path))
