@@ -17,7 +17,7 @@ from broker.engine import Engine
 from broker.errors import InvalidInput, NotFound
 from broker.rides import service
 from broker.rides.schemas import CancelIn, ObservationIn, ProgressIn, RideCreate, RideOut
-from broker.robots.models import RobotRow
+from broker.robots.service import registered_robot
 from broker.state import get_engine
 
 router = APIRouter(prefix="/rides", tags=["rides"])
@@ -60,9 +60,7 @@ async def create_ride(
     if robot_id is None:
         raise InvalidInput("robot_id", "required when an operator asks for a ride")
     authorize_robot(principal, robot_id=robot_id, operator_role="operator")
-    robot = await session.get(RobotRow, robot_id)
-    if robot is None:
-        raise NotFound("robot", robot_id)
+    robot = await registered_robot(session, robot_id)
     existing = await service.find_by_request(
         session, robot_id=robot_id, client_request_id=body.client_request_id
     )

@@ -14,11 +14,12 @@ from broker.auth.dependencies import get_session, require_operator, require_robo
 from broker.auth.service import Principal, authorize_robot, create_robot_credential
 from broker.db import utcnow
 from broker.engine import Engine
-from broker.errors import Conflict, NotFound
+from broker.errors import Conflict
 from broker.rides.schemas import RideOut
 from broker.rides.service import to_datetime
 from broker.robots.models import RobotRow
 from broker.robots.schemas import HeartbeatOut, RobotCreate, RobotCreated, RobotOut
+from broker.robots.service import registered_robot
 from broker.state import get_engine
 
 router = APIRouter(prefix="/robots", tags=["robots"])
@@ -85,10 +86,7 @@ async def get_robot(
     principal: Annotated[Principal, Depends(require_robot_or_operator("viewer"))],
 ) -> RobotOut:
     authorize_robot(principal, robot_id=robot_id, operator_role="viewer")
-    row = await session.get(RobotRow, robot_id)
-    if row is None:
-        raise NotFound("robot", robot_id)
-    return _out(row, engine)
+    return _out(await registered_robot(session, robot_id), engine)
 
 
 @router.post("/{robot_id}/heartbeat", response_model=HeartbeatOut)
@@ -99,9 +97,7 @@ async def heartbeat(
     principal: Annotated[Principal, Depends(require_robot_or_operator("admin"))],
 ) -> HeartbeatOut:
     authorize_robot(principal, robot_id=robot_id, operator_role="admin")
-    row = await session.get(RobotRow, robot_id)
-    if row is None:
-        raise NotFound("robot", robot_id)
+    row = await registered_robot(session, robot_id)
     await engine.step(lambda now: engine.dispatcher.heartbeat(robot_id=robot_id, now=now))
     now = utcnow()
     if row.last_heartbeat_at is None or now - row.last_heartbeat_at >= HEARTBEAT_WRITE_EVERY:
