@@ -29,13 +29,13 @@ from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from broker.site import load_site  # noqa: E402
 from robot_agent.icp import IcpConfig, localise  # noqa: E402
 from robot_agent.lidar_sim import simulate_scan  # noqa: E402
 from robot_agent.nearest import build_nearest_grid  # noqa: E402
 from robot_agent.scan import UTM_30LX, points_in_sensor  # noqa: E402
 from robot_agent.se2 import wrap_angle  # noqa: E402
 from robot_agent.survey import build_survey_map, floor_scene, survey_poses  # noqa: E402
+from site_model import load_site  # noqa: E402
 
 SITE = Path(__file__).resolve().parents[1] / "examples" / "paper-building" / "site.yaml"
 GATE_M = 0.3

@@ -25,9 +25,10 @@ from broker.events import EventBus
 from broker.live import LiveStore, MemoryStore, RedisStore
 from broker.rides.router import router as rides_router
 from broker.robots.router import router as robots_router
-from broker.site import ElevatorSpec, Site, load_site
 from broker.stream import router as events_router
-from elevator_adapters.base import AdapterOptions, ElevatorAdapter, open_adapter
+from elevator_adapters.base import AdapterOptions, ElevatorAdapter
+from elevator_adapters.factory import open_adapter
+from site_model import ElevatorSpec, Site, load_site
 
 log = logging.getLogger(__name__)
 

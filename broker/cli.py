@@ -13,13 +13,11 @@ import importlib
 import sys
 from collections.abc import Sequence
 
+from site_model import CommandError
+
 # modules that define `register(subparsers)`; imported lazily so one broken part cannot
 # take the whole command line down
 _PARTS = ("broker.commands", "elevator_adapters.cli", "robot_agent.cli")
-
-
-class CommandError(Exception):
-    """A failure to report to the user in one line, with exit status 2."""
 
 
 def build_parser() -> argparse.ArgumentParser:

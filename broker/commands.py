@@ -21,9 +21,9 @@ from sqlalchemy.ext.asyncio import AsyncSession
 
 from broker.audit.service import record
 from broker.auth import service as auth
-from broker.cli import CommandError
 from broker.config import get_settings
 from broker.db import create_engine, create_sessionmaker, current_revision, upgrade_database
+from site_model import CommandError
 
 T = TypeVar("T")
 
@@ -227,7 +227,7 @@ def _token_revoke(args: argparse.Namespace) -> int:
 
 
 def _serve(args: argparse.Namespace) -> int:
-    from broker.site import SiteFileError, load_site
+    from site_model import SiteFileError, load_site
 
     settings = get_settings()
     site_file: Path | None = args.site or settings.site_file

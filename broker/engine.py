@@ -40,10 +40,10 @@ from broker.events import EventBus
 from broker.live import LiveStore
 from broker.rides import service as rides
 from broker.rides.schemas import RideOut
-from broker.site import Site
 from elevator_adapters.base import ElevatorAdapter
 from elevator_adapters.exceptions import AdapterError
 from elevator_adapters.tasks import cancel_and_wait
+from site_model import Site
 
 log = logging.getLogger(__name__)
 

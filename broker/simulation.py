@@ -28,10 +28,10 @@ from broker.core.car import DoorState as BrokerDoor
 from broker.core.car import Effect, HoldDoor, PressFloor, ReleaseDoor
 from broker.core.dispatcher import DispatchConfig, Dispatcher, Observation, Progress
 from broker.core.ride import Instruction, RideState, instruction
-from broker.site import Site
 from elevator_adapters.emulator.car import Car
 from elevator_adapters.emulator.runner import car_params
 from elevator_adapters.emulator.simulation import CarSimulation
+from site_model import Site
 
 DT = 0.1  # simulated seconds per step
 OPEN = 0.35  # door fraction from which the robot's door detector says "open"

@@ -1,6 +1,7 @@
 """Elevator adapters: how the broker presses the buttons of a car, and the emulator of one.
 
-- `elevator_adapters.base`: the interface (`ElevatorAdapter`, `DeviceState`, `open_adapter`).
+- `elevator_adapters.base`: the interface (`ElevatorAdapter`, `DeviceState`).
+- `elevator_adapters.factory`: `open_adapter`, the adapter the site file names.
 - `elevator_adapters.tcp`, `elevator_adapters.mqtt`: the button device over TCP or MQTT.
 - `elevator_adapters.exceptions`: the one exception tree.
 - `elevator_adapters.protocol`: the device's wire protocol (``docs/device-protocol.md``).

@@ -13,9 +13,7 @@ working connection for `AdapterOptions.unavailable_after_s`; commands fail at on
 keeps retrying and returns to ``connected`` by itself), ``closed``. Take a car out of
 assignment unless it is ``connected``.
 
-`open_adapter` builds the adapter a site file names: ``tcp`` -> `TcpAdapter`, ``mqtt`` ->
-`MqttAdapter`, ``none`` -> `NullAdapter` (always ``unavailable``: uniform handling of cars
-without a device, every command raises `DeviceUnavailable`).
+`elevator_adapters.factory.open_adapter` builds the adapter a site file names.
 """
 
 from __future__ import annotations
@@ -26,10 +24,7 @@ from collections.abc import AsyncIterator
 from dataclasses import dataclass
 from enum import StrEnum
 from types import TracebackType
-from typing import TYPE_CHECKING, Self
-
-if TYPE_CHECKING:
-    from broker.site import ElevatorSpec
+from typing import Self
 
 __all__ = [
     "AdapterHealth",
@@ -38,7 +33,6 @@ __all__ = [
     "DeviceState",
     "DoorFeedback",
     "ElevatorAdapter",
-    "open_adapter",
 ]
 
 
@@ -152,23 +146,3 @@ class ElevatorAdapter(ABC):
     @abstractmethod
     async def aclose(self) -> None:
         """Release a held door (best effort), close the connection, stop reconnecting."""
-
-
-def open_adapter(spec: ElevatorSpec, *, options: AdapterOptions | None = None) -> ElevatorAdapter:
-    """The adapter of one elevator of the site file (not started: use ``async with``)."""
-    from broker.site import MqttAdapterSpec, TcpAdapterSpec
-
-    options = options or AdapterOptions()
-    floors = tuple(spec.floors)
-    if isinstance(spec.adapter, TcpAdapterSpec):
-        from elevator_adapters.tcp import TcpAdapter
-
-        host, port = spec.adapter.host, spec.adapter.port
-        return TcpAdapter(spec.id, host, port, floors, feedback=spec.feedback, options=options)
-    if isinstance(spec.adapter, MqttAdapterSpec):
-        from elevator_adapters.mqtt import MqttAdapter
-
-        return MqttAdapter(spec.id, spec.adapter, floors, feedback=spec.feedback, options=options)
-    from elevator_adapters.null import NullAdapter
-
-    return NullAdapter(spec.id)

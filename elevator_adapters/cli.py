@@ -16,10 +16,10 @@ import logging
 from pathlib import Path
 from typing import Any
 
-from broker.site import MqttAdapterSpec, Site, SiteFileError, TcpAdapterSpec, load_site
 from elevator_adapters.emulator.device import DeviceOptions
 from elevator_adapters.emulator.runner import Emulator
 from elevator_adapters.exceptions import EmulatorError
+from site_model import MqttAdapterSpec, Site, SiteFileError, TcpAdapterSpec, load_site
 
 __all__ = ["register"]
 
@@ -67,7 +67,7 @@ def register(subparsers: Any) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from broker.cli import CommandError
+    from site_model import CommandError
 
     try:
         site = load_site(args.site)

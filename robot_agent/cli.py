@@ -12,9 +12,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from broker.cli import CommandError
-from broker.site import Site, SiteFileError, load_site
 from robot_agent.errors import RobotAgentError
+from site_model import CommandError, Site, SiteFileError, load_site
 
 __all__ = ["register"]
 

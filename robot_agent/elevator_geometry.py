@@ -19,8 +19,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from broker.site import ElevatorSpec, FloorSpec
 from robot_agent.errors import ElevatorGeometryError
+from site_model import ElevatorSpec, FloorSpec
 
 __all__ = ["ElevatorGeometry", "Rectangles", "elevator_geometry"]
 

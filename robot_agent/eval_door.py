@@ -16,7 +16,6 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from broker.site import Site
 from robot_agent.door_state import Debounced, DoorState, debounce, read_door
 from robot_agent.icp import IcpConfig, localise
 from robot_agent.lidar_sim import simulate_scan
@@ -24,6 +23,7 @@ from robot_agent.nearest import build_nearest_grid
 from robot_agent.scan import UTM_30LX, points_in_sensor
 from robot_agent.se2 import transform_points, wrap_angle
 from robot_agent.survey import FloorScene, build_survey_map, floor_scene
+from site_model import Site
 
 __all__ = ["DoorEvaluation", "door_cycle", "run_door_evaluation", "summary"]
 

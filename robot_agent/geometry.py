@@ -24,8 +24,8 @@ import numpy as np
 from numpy.typing import NDArray
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
-from broker.site import read_yaml
 from robot_agent.errors import GeometryError
+from site_model import read_yaml
 
 __all__ = ["GEOMETRY_FORMAT", "FloorGeometry", "load_geometry", "parse_geometry"]
 

@@ -13,12 +13,12 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from broker.site import Site
 from robot_agent.elevator_geometry import ElevatorGeometry, elevator_geometry
 from robot_agent.geometry import FloorGeometry, load_geometry
 from robot_agent.lidar_sim import World, simulate_scan
 from robot_agent.pointmap import PointMap, build_map
 from robot_agent.scan import UTM_30LX, LaserSpec, points_in_sensor
+from site_model import Site
 
 __all__ = ["FloorScene", "build_survey_map", "floor_scene", "survey_poses"]
 

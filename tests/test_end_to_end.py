@@ -16,8 +16,8 @@ from pathlib import Path
 import httpx
 import pytest
 
-from broker.site import load_site
 from elevator_adapters.emulator.runner import Emulator
+from site_model import load_site
 
 from .broker.harness import emulated_site, make_token, running_broker, wait_for
 

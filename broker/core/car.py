@@ -9,7 +9,7 @@ from broker.core.floors import FloorEstimate, FloorEstimator
 from broker.core.holds import HoldBook, HoldCaps
 from broker.core.planner import CarProfile, Stop
 from broker.core.ride import Ride
-from broker.site import ElevatorSpec, Site
+from site_model import ElevatorSpec, Site
 
 
 class Mode(StrEnum):

@@ -55,7 +55,7 @@ from broker.core.floors import Displacement, Feedback, Sighting, arrived
 from broker.core.holds import HoldCaps
 from broker.core.planner import Load, Stop, fits, insert_ride, remove_ride
 from broker.core.ride import Ride, RideEvent, RideState, advance, can, new_ride
-from broker.site import Site
+from site_model import Site
 
 BROKER = "broker"
 

@@ -15,11 +15,11 @@ from collections.abc import Callable
 
 import aiomqtt
 
-from broker.site import MqttAdapterSpec
 from elevator_adapters.emulator.device import Device, DeviceSession
 from elevator_adapters.mqtt import OFFLINE, QOS, MqttTopics
 from elevator_adapters.protocol import MAX_LINE_BYTES
 from elevator_adapters.tasks import cancel_and_wait
+from site_model import MqttAdapterSpec
 
 __all__ = ["MqttDevice"]
 

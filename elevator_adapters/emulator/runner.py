@@ -15,7 +15,6 @@ from dataclasses import dataclass
 from types import TracebackType
 from typing import Any
 
-from broker.site import ElevatorSpec, MqttAdapterSpec, Site, TcpAdapterSpec
 from elevator_adapters.emulator.car import Car, CarParams
 from elevator_adapters.emulator.device import Device, DeviceOptions
 from elevator_adapters.emulator.mqtt_device import MqttDevice
@@ -24,6 +23,7 @@ from elevator_adapters.emulator.tcp_server import DeviceServer
 from elevator_adapters.emulator.truth import TruthPublisher
 from elevator_adapters.exceptions import EmulatorError
 from elevator_adapters.tasks import cancel_and_wait
+from site_model import ElevatorSpec, MqttAdapterSpec, Site, TcpAdapterSpec
 
 __all__ = ["EmulatedCar", "Emulator", "car_params"]
 

@@ -16,9 +16,10 @@ from broker.app import create_app
 from broker.auth.service import create_credential, create_robot_credential
 from broker.config import DatabaseSettings, LeaseSettings, LiveSettings, Settings
 from broker.db import create_engine, create_sessionmaker, upgrade_database
-from broker.site import Site, TcpAdapterSpec
-from elevator_adapters.base import AdapterOptions, open_adapter
+from elevator_adapters.base import AdapterOptions
 from elevator_adapters.emulator.runner import Emulator
+from elevator_adapters.factory import open_adapter
+from site_model import Site, TcpAdapterSpec
 
 FAST_ADAPTER = AdapterOptions(
     connect_timeout_s=1.0, command_timeout_s=1.0, unavailable_after_s=1.0, backoff_max_s=0.5

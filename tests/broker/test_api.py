@@ -14,7 +14,7 @@ from broker.audit.models import AuditRow
 from broker.config import LiveSettings
 from broker.db import create_engine, create_sessionmaker
 from broker.live import RedisStore
-from broker.site import load_site
+from site_model import load_site
 
 from .harness import emulated_site, make_token, running_broker, wait_for
 

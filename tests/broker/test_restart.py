@@ -19,7 +19,7 @@ import pytest
 import yaml
 
 from broker.db import upgrade_database
-from broker.site import load_site
+from site_model import load_site
 
 from .harness import emulated_site, make_token, wait_for
 

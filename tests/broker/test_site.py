@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from broker.site import MqttAdapterSpec, SiteFileError, TcpAdapterSpec, load_site
+from site_model import MqttAdapterSpec, SiteFileError, TcpAdapterSpec, load_site
 
 EXAMPLE = Path(__file__).resolve().parents[2] / "examples/paper-building/site.yaml"
 

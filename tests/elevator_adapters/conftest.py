@@ -14,10 +14,10 @@ from typing import Any
 import pytest
 import zenoh
 
-from broker.site import Site, load_site
 from elevator_adapters.base import AdapterOptions
 from elevator_adapters.emulator.device import DeviceOptions
 from elevator_adapters.emulator.runner import Emulator
+from site_model import Site, load_site
 
 SITE_FILE = Path(__file__).parents[2] / "examples" / "paper-building" / "site.yaml"
 

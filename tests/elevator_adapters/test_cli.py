@@ -9,7 +9,8 @@ from pathlib import Path
 
 import pytest
 
-from broker.cli import CommandError, build_parser
+from broker.cli import build_parser
+from site_model import CommandError
 from tests.elevator_adapters.conftest import SITE_FILE, free_port
 
 

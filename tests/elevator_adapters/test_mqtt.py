@@ -13,12 +13,13 @@ from collections.abc import AsyncIterator
 import aiomqtt
 import pytest
 
-from broker.site import MqttAdapterSpec, Site
-from elevator_adapters.base import AdapterHealth, open_adapter
+from elevator_adapters.base import AdapterHealth
 from elevator_adapters.emulator.device import DeviceOptions
 from elevator_adapters.emulator.runner import Emulator
 from elevator_adapters.exceptions import DeviceUnavailable, InvalidFloor
+from elevator_adapters.factory import open_adapter
 from elevator_adapters.mqtt import MqttAdapter, MqttTopics
+from site_model import MqttAdapterSpec, Site
 from tests.elevator_adapters.conftest import FAST, free_port, with_elevator
 from tests.elevator_adapters.test_tcp_adapter import connected, until
 

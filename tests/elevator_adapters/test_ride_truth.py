@@ -16,11 +16,11 @@ from typing import Any
 import pytest
 import zenoh
 
-from broker.site import Site, TcpAdapterSpec
 from elevator_adapters.base import AdapterHealth, DeviceState
 from elevator_adapters.emulator.runner import Emulator
 from elevator_adapters.emulator.truth import truth_key
 from elevator_adapters.tcp import TcpAdapter
+from site_model import Site, TcpAdapterSpec
 from tests.elevator_adapters.conftest import FAST, free_port, with_elevator
 
 Truth = dict[str, Any]

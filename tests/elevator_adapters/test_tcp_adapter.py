@@ -9,14 +9,12 @@ from collections.abc import AsyncIterator, Awaitable, Callable
 
 import pytest
 
-from broker.site import Site, TcpAdapterSpec
 from elevator_adapters.base import (
     AdapterHealth,
     AdapterOptions,
     DeviceState,
     DoorFeedback,
     ElevatorAdapter,
-    open_adapter,
 )
 from elevator_adapters.emulator.runner import Emulator
 from elevator_adapters.exceptions import (
@@ -28,8 +26,10 @@ from elevator_adapters.exceptions import (
     InvalidFloor,
     SendQueueFull,
 )
+from elevator_adapters.factory import open_adapter
 from elevator_adapters.null import NullAdapter
 from elevator_adapters.tcp import TcpAdapter
+from site_model import Site, TcpAdapterSpec
 from tests.elevator_adapters.conftest import FAST, free_port, with_elevator
 
 FLOORS = ("-1", "0", "1", "2", "3")

@@ -11,10 +11,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from broker.site import Site, load_site
 from robot_agent.nearest import NearestPointGrid, build_nearest_grid
 from robot_agent.pointmap import PointMap
 from robot_agent.survey import FloorScene, build_survey_map, floor_scene
+from site_model import Site, load_site
 
 REPO = Path(__file__).resolve().parents[2]
 SITE_FILE = REPO / "examples" / "paper-building" / "site.yaml"

@@ -6,7 +6,6 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from broker.site import ElevatorSpec, FloorSpec, Waypoint
 from robot_agent.door_state import (
     CarOccupancy,
     Debounced,
@@ -21,6 +20,7 @@ from robot_agent.lidar_sim import simulate_scan
 from robot_agent.scan import UTM_30LX, points_in_sensor
 from robot_agent.se2 import transform_points
 from robot_agent.survey import FloorScene
+from site_model import ElevatorSpec, FloorSpec, Waypoint
 from tests.robot_agent.conftest import WP_E1
 
 FRAMES = 3  # debounce window

@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 from scipy import ndimage
 
-from broker.site import Site
 from robot_agent.errors import GeometryError
 from robot_agent.geometry import FloorGeometry, load_geometry, parse_geometry
 from robot_agent.survey import floor_scene
+from site_model import Site
 
 ROBOT_RADIUS_M = 0.25
 CELL_M = 0.05

@@ -7,7 +7,7 @@ import pytest
 
 from broker.core.car import DoorState
 from broker.core.dispatcher import DispatchConfig, Dispatcher
-from broker.site import Site, load_site
+from site_model import Site, load_site
 
 ROOT = Path(__file__).resolve().parents[3]
 

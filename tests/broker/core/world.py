@@ -19,7 +19,7 @@ from broker.core.car import HoldDoor, PressFloor, ReleaseDoor, RideChanged
 from broker.core.dispatcher import Dispatcher, Observation, Progress
 from broker.core.floors import travel_time
 from broker.core.ride import RideState
-from broker.site import Site
+from site_model import Site
 
 
 @dataclass

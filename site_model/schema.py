@@ -6,25 +6,20 @@ simulation geometry and the named waypoints. Each elevator has an outside waypoi
 door, centred, ``WP-E1``) and an inside waypoint (``WP-E1I``) on every floor it serves; the door
 rectangles of the robot's door detector are derived from those two poses and the car size.
 
-`load_site` validates the whole file and raises `SiteFileError` whose message names the file and
-the field (``site.yaml: elevators.0.capacity.robots: Input should be greater than or equal to
-1``; checks across fields read ``site.yaml: elevators.0.floors: floor '7' is not declared``).
-The format is specified in ``docs/site-file.md``. This module is pure data: no I/O besides
-reading the file.
+The models here validate a site's content (field ranges and checks across fields); reading a
+file is `site_model.loader`'s. The format is specified in ``docs/site-file.md``.
 """
 
 from __future__ import annotations
 
 import math
 from pathlib import Path
-from typing import Annotated, Any, Literal
+from typing import Annotated, Literal
 
-import yaml
 from pydantic import (
     BaseModel,
     ConfigDict,
     Field,
-    ValidationError,
     field_validator,
     model_validator,
 )
@@ -37,18 +32,12 @@ __all__ = [
     "MqttAdapterSpec",
     "NoAdapterSpec",
     "Site",
-    "SiteFileError",
     "TcpAdapterSpec",
     "Timing",
     "Waypoint",
-    "load_site",
 ]
 
 Name = Annotated[str, Field(min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_.+\-]+$")]
-
-
-class SiteFileError(ValueError):
-    """The site file cannot be read or does not validate; the message names file and field."""
 
 
 class _Model(BaseModel):
@@ -200,37 +189,3 @@ class Site(_Model):
     def resolve(self, relative: str) -> Path:
         """A path named in the site file, resolved against the file's folder."""
         return (self.base_dir / relative).resolve()
-
-
-def _problem(err: dict) -> str:
-    """One validation error as ``field.path: message``; checks across fields name their own
-    path in their message."""
-    message = str(err["msg"]).removeprefix("Value error, ")
-    location = ".".join(str(part) for part in err["loc"])
-    return f"{location}: {message}" if location else message
-
-
-def read_yaml(path: Path, *, what: str, error: type[Exception]) -> Any:
-    """The parsed YAML document of `path`; `error` naming the file when it cannot be read
-    (``site.yaml: cannot read the site file: No such file or directory``) or parsed."""
-    try:
-        return yaml.safe_load(path.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise error(f"{path}: cannot read the {what}: {exc.strerror}") from exc
-    except yaml.YAMLError as exc:
-        raise error(f"{path}: not valid YAML: {exc}") from exc
-
-
-def load_site(path: str | Path) -> Site:
-    """Read and validate a site file. Raises `SiteFileError` naming the file and the field."""
-    path = Path(path)
-    raw = read_yaml(path, what="site file", error=SiteFileError)
-    if not isinstance(raw, dict):
-        raise SiteFileError(f"{path}: the site file must be a mapping at the top level")
-    # top-level keys starting with "x-" are free for YAML anchors, as in docker-compose files
-    raw = {k: v for k, v in raw.items() if not str(k).startswith("x-") and k != "base_dir"}
-    try:
-        return Site.model_validate({**raw, "base_dir": path.parent.resolve()})
-    except ValidationError as exc:
-        problems = "; ".join(_problem(err) for err in exc.errors(include_url=False))
-        raise SiteFileError(f"{path}: {problems}") from exc
