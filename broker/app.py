@@ -7,8 +7,8 @@ built at import time.
 
 from __future__ import annotations
 
+import asyncio
 import logging
-import time
 from collections.abc import AsyncIterator, Callable, Mapping
 from contextlib import asynccontextmanager
 
@@ -17,7 +17,8 @@ from fastapi.responses import JSONResponse
 from sqlalchemy import text
 
 from broker import errors
-from broker.config import Settings
+from broker.clock import Clock
+from broker.config import Settings, adapter_options
 from broker.db import create_engine, create_sessionmaker
 from broker.elevators.router import router as elevators_router
 from broker.engine import Engine
@@ -26,9 +27,10 @@ from broker.live import LiveStore, MemoryStore, RedisStore
 from broker.rides.router import router as rides_router
 from broker.robots.router import router as robots_router
 from broker.stream import router as events_router
-from elevator_adapters.base import AdapterOptions, ElevatorAdapter
+from elevator_adapters.base import ElevatorAdapter
 from elevator_adapters.factory import open_adapter
-from site_model import ElevatorSpec, Site, load_site
+from fleet_tasks import TaskState
+from site_model import ElevatorSpec, Site
 
 log = logging.getLogger(__name__)
 
@@ -41,11 +43,12 @@ def create_app(
     *,
     adapter_factory: AdapterFactory | None = None,
     store: LiveStore | None = None,
-    clock: Callable[[], float] = time.time,
+    clock: Clock | None = None,
 ) -> FastAPI:
-    """The broker's app. `clock` is the dispatcher's time in seconds (a faster one for runs
-    against an emulator running faster than real time)."""
-    factory = adapter_factory or (lambda spec: open_adapter(spec, options=AdapterOptions()))
+    """The broker's app. `clock` is the control clock (`Clock(speedup=...)` for runs against
+    an emulator running faster than real time)."""
+    options = adapter_options(settings)
+    factory = adapter_factory or (lambda spec: open_adapter(spec, options=options))
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
@@ -67,7 +70,7 @@ def create_app(
             bus=bus,
             store=live,
             adapters=adapters,
-            clock=clock,
+            clock=clock or Clock(),
         )
         app.state.sessionmaker = sessionmaker
         app.state.bus = bus
@@ -101,49 +104,60 @@ def create_app(
 
     @app.get("/readyz", tags=["health"])
     async def readyz() -> JSONResponse:
-        """The broker can serve: its database answers and its engine runs."""
-        checks: dict[str, str] = {}
-        try:
-            async with app.state.sessionmaker() as session:
-                await session.execute(text("SELECT 1"))
-            checks["database"] = "ok"
-        except Exception as exc:
-            checks["database"] = f"error: {type(exc).__name__}"
-        checks["engine"] = "ok" if app.state.engine.started else "not started"
-        ready = all(v == "ok" for v in checks.values())
-        return JSONResponse(
-            {"status": "ready" if ready else "not ready", "checks": checks}, 200 if ready else 503
-        )
+        """The broker can serve: its database and live store answer, its engine and every
+        background task run, and no ride change waits for the database."""
+        return JSONResponse(*await _readiness(app))
 
     return app
 
 
-def serve(
-    settings: Settings, *, host: str, port: int, emulate: dict[str, float] | None = None
-) -> None:
-    """Run the broker with uvicorn until interrupted; with `emulate`, the site's elevators
-    run emulated in the same process (`elevator_adapters.emulator.Emulator` options)."""
-    import asyncio
+async def _readiness(app: FastAPI) -> tuple[dict[str, object], int]:
+    checks: dict[str, str] = {}
+    try:
+        async with asyncio.timeout(2.0), app.state.sessionmaker() as session:
+            await session.execute(text("SELECT 1"))
+        checks["database"] = "ok"
+    except Exception as exc:
+        checks["database"] = f"error: {type(exc).__name__}: {exc}"
+    try:
+        async with asyncio.timeout(2.0):
+            await app.state.store.ping()
+        checks["live_store"] = "ok"
+    except Exception as exc:
+        checks["live_store"] = f"error: {type(exc).__name__}: {exc}"
+    engine: Engine = app.state.engine
+    checks["engine"] = "ok" if engine.started else "not started"
+    for name, status in engine.supervisor.status().items():
+        if status.state is not TaskState.running:
+            checks[f"task:{name}"] = f"{status.state}: {status.last_error or 'ended'}"
+    if engine.outbox.last_error is not None:
+        checks["outbox"] = f"{engine.outbox.pending} rides not stored: {engine.outbox.last_error}"
+    if engine.outbox.failed:
+        checks["outbox_refused"] = f"{len(engine.outbox.failed)} rides refused by the database"
+    ready = all(v == "ok" for k, v in checks.items() if k != "outbox_refused")
+    return {"status": "ready" if ready else "not ready", "checks": checks}, 200 if ready else 503
 
+
+def serve(settings: Settings, site: Site, *, host: str, port: int, emulate: bool = False) -> None:
+    """Run the broker with uvicorn until interrupted; with `emulate`, the site's elevators
+    run emulated in the same process (with `settings.emulator`)."""
     import uvicorn
 
-    if settings.site_file is None:
-        raise ValueError("no site file: give --site or BROKER_SITE_FILE")
-    site = load_site(settings.site_file)
     logging.basicConfig(
         level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s"
     )
     server = uvicorn.Server(
         uvicorn.Config(create_app(settings, site), host=host, port=port, log_level="info")
     )
-    if emulate is None:
+    if not emulate:
         server.run()
         return
 
     async def main() -> None:
         from elevator_adapters.emulator.runner import Emulator
 
-        async with Emulator(site, seed=1, **emulate):
+        options = settings.emulator
+        async with Emulator(site, seed=options.seed, people_rate=options.people_rate):
             await server.serve()
 
     asyncio.run(main())

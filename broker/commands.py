@@ -67,9 +67,16 @@ def register(subparsers: Any) -> None:
     serve.add_argument(
         "--people-rate",
         type=float,
-        default=1.0,
+        default=None,
         metavar="PER_MIN",
-        help="with --emulate: people calling each car per minute (default 1)",
+        help="with --emulate: people calling each car per minute "
+        "(default BROKER_EMULATOR__PEOPLE_RATE, 1)",
+    )
+    serve.add_argument(
+        "--seed",
+        type=int,
+        default=None,
+        help="with --emulate: seed of the emulated people (default BROKER_EMULATOR__SEED, 1)",
     )
     _database_option(serve)
     serve.set_defaults(func=_serve)
@@ -234,10 +241,14 @@ def _serve(args: argparse.Namespace) -> int:
     if site_file is None:
         raise CommandError("no site file: give --site FILE or set BROKER_SITE_FILE")
     try:
-        load_site(site_file)
+        site = load_site(site_file)
     except SiteFileError as exc:
         raise CommandError(str(exc)) from exc
     update: dict[str, Any] = {"site_file": site_file}
+    emulator = {
+        k: v for k, v in (("people_rate", args.people_rate), ("seed", args.seed)) if v is not None
+    }
+    update["emulator"] = settings.emulator.model_copy(update=emulator)
     if args.database_url:
         update["database"] = settings.database.model_copy(update={"url": args.database_url})
     settings = settings.model_copy(update=update)
@@ -246,9 +257,8 @@ def _serve(args: argparse.Namespace) -> int:
     from broker import app  # lazily: the app pulls in FastAPI and the whole broker
     from elevator_adapters.exceptions import EmulatorError
 
-    emulate = {"people_rate": args.people_rate} if args.emulate else None
     try:
-        app.serve(settings, host=args.host, port=args.port, emulate=emulate)
+        app.serve(settings, site, host=args.host, port=args.port, emulate=args.emulate)
     except EmulatorError as exc:  # e.g. a device port already taken
         raise CommandError(f"cannot emulate the elevators: {exc}") from exc
     return 0

@@ -1,8 +1,11 @@
 """Broker settings: one `Settings` with nested groups, read from the environment.
 
 Variables are prefixed ``BROKER_`` and nested groups use ``__``: ``BROKER_DATABASE__URL``,
-``BROKER_SCHEDULER__POLICY=fcfs_exclusive``, ``BROKER_LEASES__TTL_S=15``. Nothing is built here:
-the FastAPI lifespan reads `get_settings()` and builds engines and clients from it.
+``BROKER_DISPATCH__POLICY=fcfs_exclusive``, ``BROKER_LEASES__TTL_S=15``,
+``BROKER_ADAPTERS__COMMAND_TIMEOUT_S=3``. Every group is documented in ``docs/settings.md``.
+Nothing is built here: the FastAPI lifespan and the CLI read `get_settings()` and build engines
+and clients from it; `dispatch_config` and `adapter_options` map the groups onto what the core
+and the adapters take, in one place each.
 """
 
 from __future__ import annotations
@@ -14,43 +17,100 @@ from typing import Literal
 from pydantic import BaseModel, Field
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
+from broker.core.dispatcher import DispatchConfig
+from broker.core.holds import HoldCaps
+from elevator_adapters.base import AdapterOptions
+
 DEFAULT_DATA_DIR = Path("data")
 
 
-class DatabaseSettings(BaseModel):
+class _Group(BaseModel):
+    model_config = {"extra": "forbid"}
+
+
+class DatabaseSettings(_Group):
     url: str = Field(
         default=f"sqlite+aiosqlite:///{DEFAULT_DATA_DIR / 'broker.db'}",
         description="SQLAlchemy async URL: sqlite+aiosqlite:///path or postgresql+asyncpg://...",
     )
     echo: bool = False
+    ack_timeout_s: float = Field(
+        default=5.0,
+        gt=0,
+        le=60,
+        description="how long a request waits for its change to be stored before it is "
+        "answered 503 (the change is kept and stored once the database answers again)",
+    )
 
 
-class LiveSettings(BaseModel):
+class LiveSettings(_Group):
     redis_url: str | None = Field(
         default=None,
-        description="redis://host:port/db to keep the live state (cars, robots) in Redis, where "
-        "other processes read it; default: in this process",
+        description="redis://host:port/db to mirror the cars' live views into Redis, where "
+        "other processes read them; default: only in this process",
     )
     redis_prefix: str = Field(default="fleet-broker", min_length=1)
 
 
-class SchedulerSettings(BaseModel):
+class DispatchSettings(_Group):
+    """The dispatcher's tunables (`broker.core.dispatcher.DispatchConfig`)."""
+
     policy: Literal["shared", "fcfs_exclusive"] = "shared"
+    tick_s: float = Field(default=0.2, gt=0, le=5, description="period of the scheduler loop")
     ageing_per_s: float = Field(
         default=0.05, ge=0, description="priority points a waiting ride gains per second"
     )
-    tick_s: float = Field(default=0.2, gt=0, le=5, description="period of the scheduler loop")
+    max_delay_s: float = Field(
+        default=90.0, gt=0, description="most a shared ride may delay a ride already promised"
+    )
+    queue_timeout_s: float = Field(
+        default=600.0, gt=0, description="a ride that finds no car this long fails"
+    )
+    call_timeout_s: float = Field(
+        default=240.0, gt=0, description="a called car that does not come this long fails it"
+    )
+    arrival_confidence: float = Field(
+        default=0.99, gt=0.5, lt=1, description="belief in the target floor to let robots out"
+    )
+    repress_s: float = Field(
+        default=10.0, gt=0, description="press the awaited floor again this often"
+    )
+    crowded_avoid_s: float = Field(
+        default=60.0, ge=0, description="a ride that found a car crowded avoids it this long"
+    )
+    transfer_s: float = Field(
+        default=8.0, gt=0, description="planning time for a robot to drive in or out"
+    )
 
 
-class HoldSettings(BaseModel):
+class HoldSettings(_Group):
     request_s: float = Field(default=10.0, gt=0, le=60, description="cap of one hold request")
     stop_total_s: float = Field(
         default=60.0, gt=0, le=600, description="cap of all holds together at one stop"
     )
 
 
-class LeaseSettings(BaseModel):
+class LeaseSettings(_Group):
     ttl_s: float = Field(default=10.0, gt=0.5, le=300, description="heartbeat lease of a robot")
+
+
+class AdapterSettings(_Group):
+    """How the broker's adapters talk to the button devices (`AdapterOptions`)."""
+
+    connect_timeout_s: float = Field(default=3.0, gt=0, le=60)
+    command_timeout_s: float = Field(default=2.0, gt=0, le=60)
+    keepalive_s: float = Field(default=5.0, gt=0, le=300)
+    unavailable_after_s: float = Field(default=5.0, gt=0, le=600)
+    backoff_initial_s: float = Field(default=0.1, gt=0, le=60)
+    backoff_max_s: float = Field(default=5.0, gt=0, le=600)
+    queue_size: int = Field(default=32, ge=1, le=10_000)
+
+
+class EmulatorSettings(_Group):
+    """``serve --emulate``: the site's cars emulated in the broker's process."""
+
+    seed: int = Field(default=1, ge=0, description="seed of the emulated people")
+    people_rate: float = Field(default=1.0, ge=0, description="people calling a car per minute")
 
 
 class Settings(BaseSettings):
@@ -61,11 +121,36 @@ class Settings(BaseSettings):
     site_file: Path | None = None
     database: DatabaseSettings = Field(default_factory=DatabaseSettings)
     live: LiveSettings = Field(default_factory=LiveSettings)
-    scheduler: SchedulerSettings = Field(default_factory=SchedulerSettings)
+    dispatch: DispatchSettings = Field(default_factory=DispatchSettings)
     holds: HoldSettings = Field(default_factory=HoldSettings)
     leases: LeaseSettings = Field(default_factory=LeaseSettings)
+    adapters: AdapterSettings = Field(default_factory=AdapterSettings)
+    emulator: EmulatorSettings = Field(default_factory=EmulatorSettings)
 
 
 @lru_cache
 def get_settings() -> Settings:
     return Settings()
+
+
+def dispatch_config(settings: Settings) -> DispatchConfig:
+    d = settings.dispatch
+    return DispatchConfig(
+        policy=d.policy,
+        holds=HoldCaps(
+            request_s=settings.holds.request_s, stop_total_s=settings.holds.stop_total_s
+        ),
+        lease_ttl_s=settings.leases.ttl_s,
+        ageing_per_s=d.ageing_per_s,
+        max_delay_s=d.max_delay_s,
+        queue_timeout_s=d.queue_timeout_s,
+        call_timeout_s=d.call_timeout_s,
+        arrival_confidence=d.arrival_confidence,
+        repress_s=d.repress_s,
+        crowded_avoid_s=d.crowded_avoid_s,
+        transfer_s=d.transfer_s,
+    )
+
+
+def adapter_options(settings: Settings) -> AdapterOptions:
+    return AdapterOptions(**settings.adapters.model_dump())

@@ -1,27 +1,37 @@
-"""The engine: the imperative shell around the dispatcher.
+"""The engine: the broker's use cases, around the pure dispatcher.
 
-It runs every input through the pure `Dispatcher` under one lock, with the wall clock as `now`,
-and carries out the effects: rides saved with their history (and retried if the database
-failed), device commands queued to each car's adapter in order, live views put in the
-`LiveStore`, and every change published on the `EventBus`. It also runs the clock (`tick`),
-watches each adapter's health and feedback, and on start resumes the rides a previous run left.
+Routers and other transports call its methods (`request_ride`, `progress`, `observe`, `cancel`,
+`heartbeat`, `set_mode`, and the reads `ride`, `car`, `cars`, `queue`, `robot`) and nothing
+else of the broker's live state. Each use case runs one input through the `Dispatcher` under
+the engine's lock, which guards the dispatcher's memory only; what the input changed leaves
+after the lock is released:
+- device commands go to each car's command queue, sent in order by that car's worker;
+- ride changes go to the `Outbox`, stored in order and then announced on the `EventBus`; a
+  use case answers only once its change is stored (`NotStored` after `ack_timeout_s`);
+- car snapshots are published at once and mirrored to the `LiveStore` by a task of their own,
+  best effort (a store that fails is retried and reported, never in a request's way).
+
+Control runs on the monotonic `Clock`; rides leave the engine in wall time (`to_wall`) and come
+back from the database through `from_wall`. Background tasks (the clock's tick, each car's
+adapter watch and command worker, the outbox writer, the store mirror) run under one
+`Supervisor`: restarted with backoff, visible in `/readyz`.
 """
 
 from __future__ import annotations
 
 import asyncio
 import logging
-import time
 import uuid
 from collections.abc import Callable, Mapping
-from typing import Any
+from dataclasses import replace
+from typing import TypeVar
 
 from sqlalchemy import select
 from sqlalchemy.ext.asyncio import AsyncSession, async_sessionmaker
 
-from broker.config import Settings
+from broker.clock import Clock
+from broker.config import Settings, dispatch_config
 from broker.core.car import (
-    Car,
     CarChanged,
     DeviceCommand,
     DoorState,
@@ -32,67 +42,25 @@ from broker.core.car import (
     ReleaseDoor,
     RideChanged,
 )
-from broker.core.dispatcher import DispatchConfig, Dispatcher
-from broker.core.holds import HoldCaps
-from broker.core.ride import Ride
+from broker.core.dispatcher import Dispatcher, Observation, Progress
+from broker.core.errors import IllegalTransition, RequestConflict, UnknownElevator, UnknownRide
+from broker.core.planner import Stop
+from broker.core.ride import Ride, RideState
 from broker.elevators.models import ElevatorRow
 from broker.events import EventBus
 from broker.live import LiveStore
+from broker.outbox import NotStored, Outbox
 from broker.rides import service as rides
-from broker.rides.schemas import RideOut
-from elevator_adapters.base import ElevatorAdapter
+from broker.snapshots import CarSnapshot, car_snapshot
+from elevator_adapters.base import DeviceState, ElevatorAdapter
 from elevator_adapters.exceptions import AdapterError
-from elevator_adapters.tasks import cancel_and_wait
+from fleet_tasks import Supervisor
 from site_model import Site
 
 log = logging.getLogger(__name__)
 
-Step = Callable[[float], list[Effect]]
-
-
-def dispatch_config(settings: Settings) -> DispatchConfig:
-    return DispatchConfig(
-        policy=settings.scheduler.policy,
-        holds=HoldCaps(
-            request_s=settings.holds.request_s, stop_total_s=settings.holds.stop_total_s
-        ),
-        lease_ttl_s=settings.leases.ttl_s,
-        ageing_per_s=settings.scheduler.ageing_per_s,
-    )
-
-
-def car_view(car: Car, dispatcher: Dispatcher) -> dict[str, Any]:
-    estimate = car.floor
-    return {
-        "id": car.id,
-        "floors": list(car.spec.floors),
-        "mode": car.mode.value,
-        "mode_reason": car.mode_reason,
-        "adapter": car.spec.adapter.type,
-        "health": car.health,
-        "assignable": car.assignable,
-        "phase": car.phase.value,
-        "door": car.door.value,
-        "door_held": car.door_held,
-        "pressed_floors": sorted(car.asked),
-        "motion": car.motion,
-        "holders": sorted(car.holds.grants),
-        "floor": {
-            "value": estimate.value,
-            "confidence": round(estimate.confidence, 4),
-            "source": estimate.source,
-        },
-        "capacity": {"robots": car.spec.capacity.robots, "area_m2": car.spec.capacity.area_m2},
-        "riders": [
-            r.id
-            for r in dispatcher.rides.values()
-            if r.elevator_id == car.id and r.state.robot_in_car
-        ],
-        "plan": [
-            {"floor": s.floor, "pickups": list(s.pickups), "dropoffs": list(s.dropoffs)}
-            for s in car.plan
-        ],
-    }
+T = TypeVar("T")
+Input = Callable[[float], tuple[T, list[Effect]]]
 
 
 class Engine:
@@ -105,10 +73,11 @@ class Engine:
         bus: EventBus,
         store: LiveStore,
         adapters: Mapping[str, ElevatorAdapter],
-        clock: Callable[[], float] = time.time,
+        clock: Clock,
     ) -> None:
         self.site = site
         self.settings = settings
+        self.clock = clock
         self.dispatcher = Dispatcher(
             site, dispatch_config(settings), new_id=lambda: str(uuid.uuid4())
         )
@@ -116,13 +85,15 @@ class Engine:
         self._bus = bus
         self._store = store
         self._adapters = dict(adapters)
-        self.clock = clock
         self._lock = asyncio.Lock()
-        self._unsaved: dict[str, Ride] = {}
+        self.outbox = Outbox(sessionmaker, on_stored=lambda ride: bus.publish("ride", ride))
+        self.supervisor = Supervisor()
         self._commands: dict[str, asyncio.Queue[DeviceCommand]] = {
             car_id: asyncio.Queue() for car_id in self._adapters
         }
-        self._tasks: list[asyncio.Task[None]] = []
+        self._views: dict[str, CarSnapshot] = {}
+        self._unmirrored: set[str] = set()
+        self._mirror_wake = asyncio.Event()
         self.started = False
 
     # ------------------------------------------------------------------ life
@@ -130,88 +101,265 @@ class Engine:
     async def start(self) -> None:
         async with self._sessionmaker() as session:
             modes = await self._load_modes(session)
-            active = await rides.active_rides(session)
+            active = [self._from_wall(r) for r in await rides.active_rides(session)]
             await session.commit()
-        now = self.clock()
-        for elevator_id, (mode, reason) in modes.items():
-            if mode is not Mode.normal:
-                self.dispatcher.set_mode(
-                    elevator_id=elevator_id,
-                    mode=mode,
-                    reason=reason or "",
-                    actor="restore",
-                    now=now,
-                )
-        async with self._lock:
-            await self._apply(self.dispatcher.restore(active, now=now))
-            await self._apply([CarChanged(car_id) for car_id in self.dispatcher.cars])
+
+        def restore(now: float) -> tuple[None, list[Effect]]:
+            effects: list[Effect] = []
+            for elevator_id, (mode, reason) in modes.items():
+                if mode is not Mode.normal:
+                    effects += self.dispatcher.set_mode(
+                        elevator_id=elevator_id, mode=mode, reason=reason or "",
+                        actor="restore", now=now,
+                    )  # fmt: skip
+            effects += self.dispatcher.restore(active, now=now)
+            return None, [*effects, *(CarChanged(c) for c in self.dispatcher.cars)]
+
+        await self._step(restore)
+        spawn = self.supervisor.spawn
+        spawn("outbox", self.outbox.run)
+        spawn("live-store", self._mirror)
+        spawn("ticker", self._ticker)
         for car_id, adapter in self._adapters.items():
             adapter.start()
-            self._spawn(self._watch(car_id, adapter), f"watch-{car_id}")
-            self._spawn(self._run_commands(car_id, adapter), f"commands-{car_id}")
-        self._spawn(self._ticker(), "ticker")
+            spawn(f"watch-{car_id}", lambda c=car_id, a=adapter: self._watch(c, a))
+            spawn(f"commands-{car_id}", lambda c=car_id, a=adapter: self._run_commands(c, a))
         self.started = True
         log.info(
             "engine started: %d cars, %d rides resumed", len(self.dispatcher.cars), len(active)
         )
 
     async def stop(self) -> None:
-        await cancel_and_wait(*self._tasks)
-        self._tasks.clear()
+        await self.supervisor.aclose()
         for adapter in self._adapters.values():
             await adapter.aclose()
-        async with self._lock:
-            await self._save()
+        await self.outbox.flush()
         self.started = False
 
-    def _spawn(self, coro: Any, name: str) -> None:
-        self._tasks.append(asyncio.create_task(coro, name=name))
+    # ------------------------------------------------------------------ use cases
+
+    async def request_ride(
+        self, *, robot_id: str, client_request_id: str, origin: str, destination: str,
+        footprint_m2: float, priority: int, at_hall: bool,
+    ) -> tuple[Ride, bool]:  # fmt: skip
+        """The ride of this request, and whether this call created it. A request re-sent with
+        the same client request id gets the same ride, live or ended (a re-send saying
+        `at_hall` now tells the broker the robot is at the hall)."""
+        if self._live_request(robot_id, client_request_id) is None:
+            async with self._sessionmaker() as session:
+                ended = await rides.find_by_request(
+                    session, robot_id=robot_id, client_request_id=client_request_id
+                )
+            if ended is not None and ended.terminal:
+                if (ended.origin, ended.destination) != (origin, destination):
+                    raise RequestConflict(client_request_id)
+                return ended, False
+
+        def request(now: float) -> tuple[tuple[str, bool], list[Effect]]:
+            existing = self._live_request(robot_id, client_request_id)
+            if existing is not None and at_hall and not existing.robot_at_hall:
+                if (existing.origin, existing.destination) != (origin, destination):
+                    raise RequestConflict(client_request_id)
+                effects = self.dispatcher.progress(
+                    ride_id=existing.id, robot_id=robot_id, progress=Progress.at_hall, now=now
+                )
+                return (existing.id, False), effects
+            ride, effects = self.dispatcher.request(
+                robot_id=robot_id, client_request_id=client_request_id, origin=origin,
+                destination=destination, footprint_m2=footprint_m2, priority=priority,
+                at_hall=at_hall, now=now,
+            )  # fmt: skip
+            return (ride.id, existing is None), effects
+
+        (ride_id, created), changed = await self._durable_step(request)
+        return self._latest(ride_id, changed), created
+
+    async def progress(self, *, ride_id: str, robot_id: str, progress: Progress) -> Ride:
+        """A robot's report of its own progress; re-sending `exited` on the completed ride
+        answers the ride again."""
+        ended = await self._ended(ride_id, action=progress, resend=progress is Progress.exited)
+        if ended is not None:
+            return ended
+        changed = await self._durable(
+            lambda now: self.dispatcher.progress(
+                ride_id=ride_id, robot_id=robot_id, progress=progress, now=now
+            )
+        )
+        return self._latest(ride_id, changed)
+
+    async def observe(
+        self, *, ride_id: str, robot_id: str, observation: Observation, value: float | None
+    ) -> Ride:
+        await self._ended(ride_id, action=observation)
+        changed = await self._durable(
+            lambda now: self.dispatcher.observe(
+                ride_id=ride_id, robot_id=robot_id, observation=observation, value=value, now=now
+            )
+        )
+        return self._latest(ride_id, changed)
+
+    async def cancel(self, *, ride_id: str, actor: str, reason: str) -> Ride:
+        await self._ended(ride_id, action="cancel")
+        changed = await self._durable(
+            lambda now: self.dispatcher.cancel(ride_id=ride_id, actor=actor, now=now, reason=reason)
+        )
+        return self._latest(ride_id, changed)
+
+    async def heartbeat(self, *, robot_id: str) -> float:
+        """Renew the robot's lease; returns when it expires (Unix time)."""
+        await self._durable(lambda now: self.dispatcher.heartbeat(robot_id=robot_id, now=now))
+        lease = self.dispatcher.leases[robot_id]
+        return self.clock.to_wall(lease)
+
+    async def set_mode(
+        self, *, elevator_id: str, mode: Mode, reason: str, actor: str
+    ) -> CarSnapshot:
+        await self._durable(
+            lambda now: self.dispatcher.set_mode(
+                elevator_id=elevator_id, mode=mode, reason=reason, actor=actor, now=now
+            )
+        )
+        return self.car(elevator_id)
+
+    # ------------------------------------------------------------------ reads
+
+    async def ride(self, ride_id: str) -> Ride | None:
+        """The ride, live or ended (read from the database), in wall time."""
+        live = self.dispatcher.rides.get(ride_id)
+        if live is not None:
+            return self._to_wall(live)
+        async with self._sessionmaker() as session:
+            return await rides.get_ride(session, ride_id)
+
+    def car(self, elevator_id: str) -> CarSnapshot:
+        try:
+            return self._views[elevator_id]
+        except KeyError:
+            raise UnknownElevator(elevator_id) from None
+
+    def cars(self) -> list[CarSnapshot]:
+        return [self._views[c] for c in sorted(self._views)]
+
+    def queue(self, elevator_id: str) -> tuple[list[Stop], list[Ride], list[Ride]]:
+        """The car's stop plan, its rides in plan order, and the rides waiting for a car that
+        it could serve (in the order they will be considered)."""
+        plan = self.dispatcher.queue(elevator_id)
+        car = self.dispatcher.cars[elevator_id]
+        live = self.dispatcher.rides
+        ordered = dict.fromkeys(r for s in plan for r in (*s.pickups, *s.dropoffs) if r in live)
+        waiting = self.dispatcher.waiting(now=self.clock.now())
+        return (
+            plan,
+            [self._to_wall(live[r]) for r in ordered],
+            [self._to_wall(r) for r in waiting if car.serves(r.origin, r.destination)],
+        )
+
+    def robot(self, robot_id: str) -> tuple[float | None, Ride | None]:
+        """When the robot's lease expires (Unix time, None without one) and its live ride."""
+        lease = self.dispatcher.leases.get(robot_id)
+        ride = next((r for r in self.dispatcher.rides.values() if r.robot_id == robot_id), None)
+        return (
+            None if lease is None else self.clock.to_wall(lease),
+            None if ride is None else self._to_wall(ride),
+        )
 
     # ------------------------------------------------------------------ steps
 
-    async def step(self, fn: Step) -> list[Effect]:
-        """Run one input through the dispatcher and carry out its effects."""
+    async def _step(self, fn: Input[T]) -> tuple[T, list[Ride], asyncio.Future[None]]:
+        """Run one input through the dispatcher under the lock; then carry out its effects.
+        Returns its value, the rides it changed (wall time) and the outbox's receipt."""
         async with self._lock:
-            effects = fn(self.clock())
-            await self._apply(effects)
-            return effects
-
-    async def _apply(self, effects: list[Effect]) -> None:
-        changed_cars: dict[str, None] = {}
-        ride_changes: list[Ride] = []
-        for effect in effects:
-            match effect:
-                case RideChanged(ride):
-                    ride_changes.append(ride)
-                case CarChanged(car_id):
-                    changed_cars[car_id] = None
-                case PressFloor() | HoldDoor() | ReleaseDoor():
-                    queue = self._commands.get(effect.elevator_id)
-                    if queue is not None:
-                        queue.put_nowait(effect)
-                    changed_cars[effect.elevator_id] = None
-        self._unsaved.update((ride.id, ride) for ride in ride_changes)  # the last of each
-        await self._save()
-        for ride in ride_changes:  # every change, in order, for the event stream
-            self._bus.publish("ride", RideOut.of(ride).model_dump(mode="json"))
-            if ride.elevator_id:
-                changed_cars[ride.elevator_id] = None
-        for car_id in changed_cars:
-            view = car_view(self.dispatcher.cars[car_id], self.dispatcher)
-            await self._store.put_car(car_id, view)
+            value, effects = fn(self.clock.now())
+            changed: list[Ride] = []
+            cars: dict[str, None] = {}
+            for effect in effects:
+                match effect:
+                    case RideChanged(ride):
+                        changed.append(self._to_wall(ride))
+                        if ride.elevator_id:
+                            cars[ride.elevator_id] = None
+                    case CarChanged(car_id):
+                        cars[car_id] = None
+                    case PressFloor() | HoldDoor() | ReleaseDoor():
+                        queue = self._commands.get(effect.elevator_id)
+                        if queue is not None:
+                            queue.put_nowait(effect)
+                        cars[effect.elevator_id] = None
+            views = [self._snapshot(car_id) for car_id in cars]
+            receipt = self.outbox.add(changed)
+        for view in views:
+            self._views[view.id] = view
+            self._unmirrored.add(view.id)
             self._bus.publish("elevator", view)
+        if views:
+            self._mirror_wake.set()
+        return value, changed, receipt
 
-    async def _save(self) -> None:
-        if not self._unsaved:
-            return
+    async def _durable_step(self, fn: Input[T]) -> tuple[T, list[Ride]]:
+        """`_step`, answered once its ride changes are stored."""
+        value, changed, receipt = await self._step(fn)
         try:
-            async with self._sessionmaker() as session:
-                await rides.save_rides(session, list(self._unsaved.values()))
-                await session.commit()
-        except Exception:  # the database is down: keep them and try again at the next step
-            log.exception("could not save %d rides; will retry", len(self._unsaved))
-            return
-        self._unsaved.clear()
+            async with asyncio.timeout(self.settings.database.ack_timeout_s):
+                await asyncio.shield(receipt)
+        except TimeoutError:
+            raise NotStored(
+                "the database did not store the change in time; it is kept and will be "
+                "stored when the database answers",
+                transient=True,
+            ) from None
+        return value, changed
+
+    async def _durable(self, fn: Callable[[float], list[Effect]]) -> list[Ride]:
+        """`_durable_step` of an input that returns only effects."""
+        _, changed = await self._durable_step(lambda now: (None, fn(now)))
+        return changed
+
+    def _snapshot(self, car_id: str) -> CarSnapshot:
+        car = self.dispatcher.cars[car_id]
+        riders = [
+            r.id
+            for r in self.dispatcher.rides.values()
+            if r.elevator_id == car_id and r.state.robot_in_car
+        ]
+        return car_snapshot(car, adapter=car.spec.adapter.type, riders=riders)
+
+    def _live_request(self, robot_id: str, client_request_id: str) -> Ride | None:
+        return next(
+            (
+                r
+                for r in self.dispatcher.rides.values()
+                if r.robot_id == robot_id and r.client_request_id == client_request_id
+            ),
+            None,
+        )
+
+    def _latest(self, ride_id: str, changed: list[Ride]) -> Ride:
+        """The ride as it stands after a step: live, or its last change (it just ended)."""
+        live = self.dispatcher.rides.get(ride_id)
+        if live is not None:
+            return self._to_wall(live)
+        last = next((r for r in reversed(changed) if r.id == ride_id), None)
+        if last is None:
+            raise UnknownRide(ride_id)
+        return last
+
+    async def _ended(self, ride_id: str, *, action: str, resend: bool = False) -> Ride | None:
+        """None for a live ride. An ended one answers 409 with its state, or is returned when
+        the action re-sends what ended it (`resend`: `exited` on a completed ride)."""
+        if ride_id in self.dispatcher.rides:
+            return None
+        ride = await self.ride(ride_id)
+        if ride is None:
+            raise UnknownRide(ride_id)
+        if resend and ride.state is RideState.completed:
+            return ride
+        raise IllegalTransition(ride_id=ride.id, state=ride.state, event=action)
+
+    def _to_wall(self, ride: Ride) -> Ride:
+        return _shift(ride, self.clock.to_wall)
+
+    def _from_wall(self, ride: Ride) -> Ride:
+        return _shift(ride, self.clock.from_wall)
 
     async def _load_modes(self, session: AsyncSession) -> dict[str, tuple[Mode, str | None]]:
         rows = {row.id: row for row in await session.scalars(select(ElevatorRow))}
@@ -228,13 +376,9 @@ class Engine:
     # ------------------------------------------------------------------ background
 
     async def _ticker(self) -> None:
-        period = self.settings.scheduler.tick_s
         while True:
-            await asyncio.sleep(period)
-            try:
-                await self.step(lambda now: self.dispatcher.tick(now=now))
-            except Exception:  # keep the clock running whatever one tick did
-                log.exception("tick failed")
+            await self.clock.sleep(self.settings.dispatch.tick_s)
+            await self._step(lambda now: (None, self.dispatcher.tick(now=now)))
 
     async def _watch(self, car_id: str, adapter: ElevatorAdapter) -> None:
         """Feed the adapter's health and feedback into the dispatcher."""
@@ -242,18 +386,18 @@ class Engine:
         async for state in adapter.changes():
             await self._adapter_state(car_id, state)
 
-    async def _adapter_state(self, car_id: str, state: Any) -> None:
+    async def _adapter_state(self, car_id: str, state: DeviceState) -> None:
         try:
             door = DoorState(state.door.value)
         except ValueError:
             door = DoorState.unknown
-        await self.step(
-            lambda now: self.dispatcher.adapter_state(
-                elevator_id=car_id,
-                health=state.health.value,
-                floor=state.floor,
-                door=door,
-                now=now,
+        health, floor = state.health.value, state.floor
+        await self._step(
+            lambda now: (
+                None,
+                self.dispatcher.adapter_state(
+                    elevator_id=car_id, health=health, floor=floor, door=door, now=now
+                ),
             )
         )
 
@@ -272,5 +416,27 @@ class Engine:
                         await adapter.release_door()
             except AdapterError as exc:  # its health change reaches the dispatcher by _watch
                 log.warning("%s: %s failed: %s", car_id, type(command).__name__, exc)
-            except Exception:  # a bug in one adapter must not stop this car's commands
-                log.exception("%s: %s raised", car_id, type(command).__name__)
+
+    async def _mirror(self) -> None:
+        """Put the cars' latest snapshots in the live store; on an error the supervisor
+        restarts this after a backoff and the cars not yet written are written then."""
+        while True:
+            await self._mirror_wake.wait()
+            self._mirror_wake.clear()
+            while self._unmirrored:
+                car_id = next(iter(self._unmirrored))
+                view = self._views[car_id]
+                self._mirror_wake.set()  # if the write fails, try again on restart
+                await self._store.put_car(car_id, view.as_json())
+                if self._views[car_id] is view:  # else a newer one came meanwhile
+                    self._unmirrored.discard(car_id)
+            self._mirror_wake.clear()
+
+
+def _shift(ride: Ride, convert: Callable[[float], float]) -> Ride:
+    """The ride with its times converted (control time <-> wall time)."""
+    return replace(
+        ride,
+        requested_at=convert(ride.requested_at),
+        history=tuple(replace(t, at=convert(t.at)) for t in ride.history),
+    )

@@ -5,9 +5,15 @@ Every error body has the same shape::
     {"error": {"code": "illegal_transition", "message": "ride ... is riding: ...",
                "state": "riding"}}
 
-- `AuthError`: 401 (no or bad token, with ``WWW-Authenticate: Bearer``) or 403.
-- `DomainError`: 404 unknown ids, 403 another robot's ride, 409 illegal transitions and
-  conflicting requests (with the current ``state``), 422 floors and rides that cannot be.
+Two layers, one style each:
+- the domain's errors (`broker.core.errors.DomainError`) by the table `_DOMAIN_STATUS`: 404
+  unknown ids, 403 another robot's ride, 409 illegal transitions and conflicting requests (with
+  the current ``state``), 422 floors and rides that cannot be;
+- the API's own errors, `ApiError` and its subclasses, each carrying its status and code:
+  `NotFound` (404), `Conflict` (409), `InvalidInput` (422 with ``fields``); `AuthError`: 401
+  (no or bad token, with ``WWW-Authenticate: Bearer``) or 403;
+- a change the database did not store (`broker.outbox.NotStored`): 503 with ``Retry-After``
+  while it is kept to be stored, 500 ``not_stored`` if the database refused it for good;
 - request validation: 422 with ``fields``: one entry per bad field, its location and why.
 """
 
@@ -20,6 +26,7 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from broker.auth.exceptions import AuthError
 from broker.core import errors as domain
+from broker.outbox import NotStored
 
 _DOMAIN_STATUS: list[tuple[type[domain.DomainError], int, str]] = [
     (domain.IllegalTransition, 409, "illegal_transition"),
@@ -35,23 +42,43 @@ _DOMAIN_STATUS: list[tuple[type[domain.DomainError], int, str]] = [
 ]
 
 
-class NotFound(domain.DomainError):
+class ApiError(Exception):
+    """An error of the API layer (not of the domain): its HTTP status and code."""
+
+    status = 400
+    code = "bad_request"
+
+    def body(self) -> dict[str, object]:
+        return error_body(self.code, str(self))
+
+
+class NotFound(ApiError):
     """A resource of the API that does not exist (robot, ride in the archive)."""
+
+    status, code = 404, "not_found"
 
     def __init__(self, what: str, key: str) -> None:
         super().__init__(f"{what} {key!r} does not exist")
 
 
-class Conflict(domain.DomainError):
+class Conflict(ApiError):
     """The resource exists already, or the request contradicts the current state (HTTP 409)."""
 
+    status, code = 409, "conflict"
 
-class InvalidInput(domain.DomainError):
+
+class InvalidInput(ApiError):
     """A request that is well-formed but incomplete or contradictory (HTTP 422)."""
+
+    status, code = 422, "invalid_request"
 
     def __init__(self, field: str, message: str) -> None:
         super().__init__(message)
         self.field = field
+
+    def body(self) -> dict[str, object]:
+        fields = [{"loc": ["body", self.field], "field": self.field, "message": str(self)}]
+        return error_body(self.code, f"{self.field}: {self}", fields=fields)
 
 
 def error_body(code: str, message: str, **extra: object) -> dict[str, object]:
@@ -65,16 +92,19 @@ def install(app: FastAPI) -> None:
         headers = {"WWW-Authenticate": "Bearer"} if exc.status_code == 401 else None
         return JSONResponse(error_body(code, exc.message), exc.status_code, headers=headers)
 
+    @app.exception_handler(ApiError)
+    async def _api(_: Request, exc: ApiError) -> JSONResponse:
+        return JSONResponse(exc.body(), exc.status)
+
+    @app.exception_handler(NotStored)
+    async def _not_stored(_: Request, exc: NotStored) -> JSONResponse:
+        if exc.transient:
+            body = error_body("storage_unavailable", str(exc))
+            return JSONResponse(body, 503, headers={"Retry-After": "1"})
+        return JSONResponse(error_body("not_stored", str(exc)), 500)
+
     @app.exception_handler(domain.DomainError)
     async def _domain(_: Request, exc: domain.DomainError) -> JSONResponse:
-        if isinstance(exc, Conflict):
-            return JSONResponse(error_body("conflict", str(exc)), 409)
-        if isinstance(exc, NotFound):
-            return JSONResponse(error_body("not_found", str(exc)), 404)
-        if isinstance(exc, InvalidInput):
-            fields = [{"loc": ["body", exc.field], "field": exc.field, "message": str(exc)}]
-            summary = f"{exc.field}: {exc}"
-            return JSONResponse(error_body("invalid_request", summary, fields=fields), 422)
         for kind, status, code in _DOMAIN_STATUS:
             if isinstance(exc, kind):
                 extra = {"state": exc.state} if isinstance(exc, domain.IllegalTransition) else {}

@@ -12,16 +12,16 @@ import itertools
 import time
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 
 @dataclass(frozen=True, slots=True)
 class Event:
     id: int
-    kind: str  # "ride", "elevator", "robot"
-    at: float
-    data: dict[str, Any] = field(default_factory=dict)
+    kind: str  # "ride" (a core `Ride`, in wall time) or "elevator" (a `CarSnapshot`)
+    at: float  # Unix time it was published
+    data: Any = None
 
 
 class Subscription:
@@ -45,7 +45,7 @@ class EventBus:
         self._subscriptions: set[Subscription] = set()
         self._ids = itertools.count(1)
 
-    def publish(self, kind: str, data: dict[str, Any]) -> Event:
+    def publish(self, kind: str, data: Any) -> Event:
         event = Event(next(self._ids), kind, time.time(), data)
         for subscription in self._subscriptions:
             subscription.offer(event)

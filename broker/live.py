@@ -1,11 +1,10 @@
-"""Live state the API reads: each car's view (mode, health, floor estimate, doors, plan).
+"""A mirror of the live cars for other processes: each car's view as JSON.
 
-The dispatcher (the pure core) is the one writer; after every step the engine puts what
-changed here, and the routers read from here. `LiveStore` is the small interface; `MemoryStore`
-keeps it in the process (the default, one broker); `RedisStore` keeps it in Redis, so that
-other processes (a second API replica, the dashboard's server, an operator's script) read the
-same live state. Only one broker process drives the cars (one dispatcher); the store shares
-what it knows.
+The engine keeps the live state in memory and its own API reads it there; it mirrors every
+car's latest snapshot into a `LiveStore`, best effort, from a task of its own (a store that
+fails is retried and shown in ``/readyz``, never in a request's way). `MemoryStore` keeps it in
+the process (the default, one broker); `RedisStore` keeps it in Redis, where other processes
+(an operator's script, a dashboard's server, later other replicas) read the same views.
 """
 
 from __future__ import annotations
@@ -22,6 +21,9 @@ class LiveStore(Protocol):
     async def car(self, elevator_id: str) -> dict[str, Any] | None: ...
 
     async def cars(self) -> dict[str, dict[str, Any]]: ...
+
+    async def ping(self) -> None:
+        """Raise if the store cannot be reached."""
 
     async def aclose(self) -> None: ...
 
@@ -41,6 +43,9 @@ class MemoryStore:
     async def cars(self) -> dict[str, dict[str, Any]]:
         return dict(self._cars)
 
+    async def ping(self) -> None:
+        return None
+
     async def aclose(self) -> None:
         self._cars.clear()
 
@@ -49,7 +54,10 @@ class RedisStore:
     """`LiveStore` in Redis: the hash ``<prefix>:cars``, one JSON value per car."""
 
     def __init__(self, url: str, *, prefix: str = "fleet-broker") -> None:
-        self._redis = redis.from_url(url, decode_responses=True)
+        # bounded waits: a store that hangs must fail a write, not stall the mirror forever
+        self._redis = redis.from_url(
+            url, decode_responses=True, socket_timeout=2.0, socket_connect_timeout=2.0
+        )
         self._cars_key = f"{prefix}:cars"
 
     async def put_car(self, elevator_id: str, view: dict[str, Any]) -> None:
@@ -61,6 +69,9 @@ class RedisStore:
 
     async def cars(self) -> dict[str, dict[str, Any]]:
         return {k: json.loads(v) for k, v in (await self._redis.hgetall(self._cars_key)).items()}
+
+    async def ping(self) -> None:
+        await self._redis.ping()
 
     async def aclose(self) -> None:
         await self._redis.aclose()

@@ -17,7 +17,9 @@ from fastapi.responses import StreamingResponse
 
 from broker.auth.dependencies import require_robot_or_operator
 from broker.auth.service import Principal
+from broker.elevators.schemas import ElevatorOut
 from broker.events import Event, EventBus
+from broker.rides.schemas import RideOut
 from broker.state import get_bus
 
 router = APIRouter(tags=["events"])
@@ -26,8 +28,9 @@ KINDS = ("ride", "elevator")
 
 
 def format_event(event: Event) -> str:
-    data = json.dumps(event.data, separators=(",", ":"))
-    return f"id: {event.id}\nevent: {event.kind}\ndata: {data}\n\n"
+    """The event as SSE, its data as the REST API shows the ride or the elevator."""
+    view = RideOut.of(event.data) if event.kind == "ride" else ElevatorOut.of(event.data)
+    return f"id: {event.id}\nevent: {event.kind}\ndata: {view.model_dump_json()}\n\n"
 
 
 @router.get(
@@ -47,7 +50,7 @@ async def events(
         if event.kind not in wanted:
             return False
         return not principal.is_robot or (
-            event.kind == "ride" and event.data.get("robot_id") == principal.subject
+            event.kind == "ride" and event.data.robot_id == principal.subject
         )
 
     async def stream() -> AsyncIterator[str]:

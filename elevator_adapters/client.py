@@ -55,7 +55,7 @@ from elevator_adapters.protocol import (
     Verb,
     parse_device_line,
 )
-from elevator_adapters.tasks import cancel_and_wait
+from fleet_tasks import cancel_and_wait
 
 __all__ = ["ProtocolClient"]
 

@@ -27,7 +27,7 @@ from elevator_adapters.client import ProtocolClient
 from elevator_adapters.exceptions import ConnectionLost, DeviceUnavailable, ProtocolError
 from elevator_adapters.link import Link
 from elevator_adapters.protocol import LineError, decode_line
-from elevator_adapters.tasks import cancel_and_wait
+from fleet_tasks import cancel_and_wait
 from site_model import MqttAdapterSpec
 
 __all__ = ["MqttAdapter", "MqttTopics"]

@@ -9,34 +9,27 @@ from sqlalchemy.ext.asyncio import AsyncSession
 
 from broker.auth.dependencies import get_session, require_operator, require_robot_or_operator
 from broker.auth.service import Principal
-from broker.core.errors import UnknownElevator
-from broker.elevators.schemas import ElevatorOut, ModeIn, QueueOut
+from broker.elevators.schemas import ElevatorOut, ModeIn, QueueOut, StopOut
 from broker.elevators.service import save_mode
 from broker.engine import Engine
-from broker.live import LiveStore
 from broker.rides.schemas import RideOut
-from broker.state import get_engine, get_store
+from broker.state import get_engine
 
 router = APIRouter(prefix="/elevators", tags=["elevators"])
 
 Session = Annotated[AsyncSession, Depends(get_session)]
 Broker = Annotated[Engine, Depends(get_engine)]
-Store = Annotated[LiveStore, Depends(get_store)]
 Anyone = Annotated[Principal, Depends(require_robot_or_operator("viewer"))]
 
 
 @router.get("", response_model=list[ElevatorOut])
-async def list_elevators(store: Store, _: Anyone) -> list[ElevatorOut]:
-    cars = await store.cars()
-    return [ElevatorOut.model_validate(view) for _, view in sorted(cars.items())]
+async def list_elevators(engine: Broker, _: Anyone) -> list[ElevatorOut]:
+    return [ElevatorOut.of(view) for view in engine.cars()]
 
 
 @router.get("/{elevator_id}", response_model=ElevatorOut)
-async def get_elevator(elevator_id: str, store: Store, _: Anyone) -> ElevatorOut:
-    view = await store.car(elevator_id)
-    if view is None:
-        raise UnknownElevator(elevator_id)
-    return ElevatorOut.model_validate(view)
+async def get_elevator(elevator_id: str, engine: Broker, _: Anyone) -> ElevatorOut:
+    return ElevatorOut.of(engine.car(elevator_id))
 
 
 @router.get("/{elevator_id}/queue", response_model=QueueOut)
@@ -45,28 +38,15 @@ async def get_queue(
     engine: Broker,
     _: Annotated[Principal, Depends(require_operator("viewer"))],
 ) -> QueueOut:
-    dispatcher = engine.dispatcher
-    if elevator_id not in dispatcher.cars:
-        raise UnknownElevator(elevator_id)
-    plan = dispatcher.queue(elevator_id)
-    car = dispatcher.cars[elevator_id]
-    ordered: dict[str, None] = {}
-    for stop in plan:
-        for ride_id in (*stop.pickups, *stop.dropoffs):
-            ordered[ride_id] = None
-    now = engine.clock()
+    engine.car(elevator_id)  # 404 for an unknown car
+    plan, rides, waiting = engine.queue(elevator_id)
     return QueueOut(
         elevator_id=elevator_id,
         plan=[
-            {"floor": s.floor, "pickups": list(s.pickups), "dropoffs": list(s.dropoffs)}
-            for s in plan
+            StopOut(floor=s.floor, pickups=list(s.pickups), dropoffs=list(s.dropoffs)) for s in plan
         ],
-        rides=[RideOut.of(dispatcher.rides[r]) for r in ordered if r in dispatcher.rides],
-        waiting=[
-            RideOut.of(r)
-            for r in dispatcher.waiting(now=now)
-            if car.serves(r.origin, r.destination)
-        ],
+        rides=[RideOut.of(r) for r in rides],
+        waiting=[RideOut.of(r) for r in waiting],
     )
 
 
@@ -76,20 +56,16 @@ async def set_mode(
     body: ModeIn,
     session: Session,
     engine: Broker,
-    store: Store,
     principal: Annotated[Principal, Depends(require_operator("operator"))],
 ) -> ElevatorOut:
-    if elevator_id not in engine.dispatcher.cars:
-        raise UnknownElevator(elevator_id)
+    engine.car(elevator_id)  # 404 for an unknown car
     actor = f"operator:{principal.subject}"
     await save_mode(
         session, elevator_id=elevator_id, mode=body.mode, reason=body.reason, actor=actor
     )
     await session.commit()
-    await engine.step(
-        lambda now: engine.dispatcher.set_mode(
-            elevator_id=elevator_id, mode=body.mode, reason=body.reason, actor=actor, now=now
-        )
+    await session.close()
+    view = await engine.set_mode(
+        elevator_id=elevator_id, mode=body.mode, reason=body.reason, actor=actor
     )
-    view = await store.car(elevator_id)
-    return ElevatorOut.model_validate(view)
+    return ElevatorOut.of(view)

@@ -6,6 +6,7 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from broker.core.car import Mode
 from broker.rides.schemas import RideOut
+from broker.snapshots import CarSnapshot
 
 
 class ModeIn(BaseModel):
@@ -55,6 +56,10 @@ class ElevatorOut(BaseModel):
     capacity: CapacityOut
     riders: list[str]
     plan: list[StopOut]
+
+    @classmethod
+    def of(cls, snapshot: CarSnapshot) -> ElevatorOut:
+        return cls.model_validate(snapshot, from_attributes=True)
 
 
 class QueueOut(BaseModel):

@@ -10,8 +10,6 @@ from sqlalchemy.ext.asyncio import AsyncSession
 from broker.auth.dependencies import get_session, require_robot_or_operator
 from broker.auth.exceptions import Forbidden
 from broker.auth.service import Principal, authorize_robot
-from broker.core.dispatcher import Progress
-from broker.core.errors import IllegalTransition, RequestConflict
 from broker.core.ride import Ride, RideState
 from broker.engine import Engine
 from broker.errors import InvalidInput, NotFound
@@ -28,18 +26,9 @@ Viewer = Annotated[Principal, Depends(require_robot_or_operator("viewer"))]
 Operator = Annotated[Principal, Depends(require_robot_or_operator("operator"))]
 
 
-async def _active_ride(
-    session: AsyncSession, engine: Engine, ride_id: str, principal: Principal, *, action: str
-) -> Ride:
-    """A ride that can still change; an ended one answers 409 with its final state."""
-    ride = await _ride(session, engine, ride_id, principal)
-    if ride.terminal:
-        raise IllegalTransition(ride_id=ride.id, state=ride.state, event=action)
-    return ride
-
-
-async def _ride(session: AsyncSession, engine: Engine, ride_id: str, principal: Principal) -> Ride:
-    ride = engine.dispatcher.rides.get(ride_id) or await service.get_ride(session, ride_id)
+async def _ride(engine: Engine, ride_id: str, principal: Principal) -> Ride:
+    """The ride, live or ended, if this caller may see it (404 for everybody otherwise)."""
+    ride = await engine.ride(ride_id)
     if ride is None:
         raise NotFound("ride", ride_id)
     authorize_robot(principal, robot_id=ride.robot_id, operator_role="viewer")
@@ -61,44 +50,19 @@ async def create_ride(
         raise InvalidInput("robot_id", "required when an operator asks for a ride")
     authorize_robot(principal, robot_id=robot_id, operator_role="operator")
     robot = await registered_robot(session, robot_id)
-    existing = await service.find_by_request(
-        session, robot_id=robot_id, client_request_id=body.client_request_id
+    await session.close()  # no connection is held while the engine works
+    ride, created = await engine.request_ride(
+        robot_id=robot_id,
+        client_request_id=body.client_request_id,
+        origin=body.origin,
+        destination=body.destination,
+        footprint_m2=body.footprint_m2 or robot.footprint_m2,
+        priority=body.priority,
+        at_hall=body.at_hall,
     )
-    if existing is not None:
-        if (existing.origin, existing.destination) != (body.origin, body.destination):
-            raise RequestConflict(body.client_request_id)
+    if not created:
         response.status_code = status.HTTP_200_OK
-        live = engine.dispatcher.rides.get(existing.id)
-        if live is not None and body.at_hall and not live.robot_at_hall:
-            # a re-send that now says the robot is at the hall says what at_hall would
-            await engine.step(
-                lambda now: engine.dispatcher.progress(
-                    ride_id=live.id, robot_id=robot_id, progress=Progress.at_hall, now=now
-                )
-            )
-            live = engine.dispatcher.rides.get(existing.id, live)
-        return RideOut.of(live or existing)
-    created: list[Ride] = []
-
-    def request(now: float):
-        ride, effects = engine.dispatcher.request(
-            robot_id=robot_id,
-            client_request_id=body.client_request_id,
-            origin=body.origin,
-            destination=body.destination,
-            footprint_m2=body.footprint_m2 or robot.footprint_m2,
-            priority=body.priority,
-            at_hall=body.at_hall,
-            now=now,
-        )
-        created.append(ride)
-        return effects
-
-    effects = await engine.step(request)
-    ride = created[0]
-    if not any(getattr(e, "ride", None) is not None and e.ride.id == ride.id for e in effects):
-        response.status_code = status.HTTP_200_OK  # re-sent while still active
-    return RideOut.of(engine.dispatcher.rides.get(ride.id, ride))
+    return RideOut.of(ride)
 
 
 @router.get("", response_model=list[RideOut])
@@ -128,60 +92,39 @@ async def list_rides(
 
 
 @router.get("/{ride_id}", response_model=RideOut)
-async def get_ride(ride_id: str, session: Session, engine: Broker, principal: Viewer) -> RideOut:
-    return RideOut.of(await _ride(session, engine, ride_id, principal), history=True)
+async def get_ride(ride_id: str, engine: Broker, principal: Viewer) -> RideOut:
+    return RideOut.of(await _ride(engine, ride_id, principal), history=True)
 
 
 @router.post("/{ride_id}/cancel", response_model=RideOut)
-async def cancel_ride(
-    ride_id: str, body: CancelIn, session: Session, engine: Broker, principal: Operator
-) -> RideOut:
-    ride = await _active_ride(session, engine, ride_id, principal, action="cancel")
+async def cancel_ride(ride_id: str, body: CancelIn, engine: Broker, principal: Operator) -> RideOut:
+    await _ride(engine, ride_id, principal)
     if not principal.is_robot and not principal.allows("operator"):
         raise Forbidden("role 'operator' or higher needed")
     actor = f"{principal.kind}:{principal.subject}"
-    await engine.step(
-        lambda now: engine.dispatcher.cancel(
-            ride_id=ride.id, actor=actor, now=now, reason=body.reason
-        )
-    )
-    return RideOut.of(await service.get_ride(session, ride.id) or ride)
+    return RideOut.of(await engine.cancel(ride_id=ride_id, actor=actor, reason=body.reason))
 
 
 @router.post("/{ride_id}/progress", response_model=RideOut)
 async def report_progress(
-    ride_id: str, body: ProgressIn, session: Session, engine: Broker, principal: Viewer
+    ride_id: str, body: ProgressIn, engine: Broker, principal: Viewer
 ) -> RideOut:
-    ride = await _ride(session, engine, ride_id, principal)
-    _robot_only(principal, ride)
-    if ride.state is RideState.completed and body.progress is Progress.exited:
-        return RideOut.of(ride)  # a re-sent report of what ended the ride
-    ride = await _active_ride(session, engine, ride_id, principal, action=body.progress)
-    await engine.step(
-        lambda now: engine.dispatcher.progress(
-            ride_id=ride.id, robot_id=principal.subject, progress=body.progress, now=now
-        )
-    )
+    _robot_only(principal, await _ride(engine, ride_id, principal))
     return RideOut.of(
-        engine.dispatcher.rides.get(ride.id) or await service.get_ride(session, ride.id) or ride
+        await engine.progress(ride_id=ride_id, robot_id=principal.subject, progress=body.progress)
     )
 
 
 @router.post("/{ride_id}/observations", response_model=RideOut)
 async def report_observation(
-    ride_id: str, body: ObservationIn, session: Session, engine: Broker, principal: Viewer
+    ride_id: str, body: ObservationIn, engine: Broker, principal: Viewer
 ) -> RideOut:
-    _robot_only(principal, await _ride(session, engine, ride_id, principal))
-    ride = await _active_ride(session, engine, ride_id, principal, action=body.observation)
-    await engine.step(
-        lambda now: engine.dispatcher.observe(
-            ride_id=ride.id,
+    _robot_only(principal, await _ride(engine, ride_id, principal))
+    return RideOut.of(
+        await engine.observe(
+            ride_id=ride_id,
             robot_id=principal.subject,
             observation=body.observation,
             value=body.value,
-            now=now,
         )
-    )
-    return RideOut.of(
-        engine.dispatcher.rides.get(ride.id) or await service.get_ride(session, ride.id) or ride
     )

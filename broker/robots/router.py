@@ -30,8 +30,7 @@ HEARTBEAT_WRITE_EVERY = timedelta(seconds=30)  # the lease is in memory; the row
 
 
 def _out(row: RobotRow, engine: Engine) -> RobotOut:
-    lease = engine.dispatcher.leases.get(row.id)
-    active = next((r for r in engine.dispatcher.rides.values() if r.robot_id == row.id), None)
+    lease, active = engine.robot(row.id)
     return RobotOut(
         id=row.id,
         name=row.name,
@@ -98,13 +97,15 @@ async def heartbeat(
 ) -> HeartbeatOut:
     authorize_robot(principal, robot_id=robot_id, operator_role="admin")
     row = await registered_robot(session, robot_id)
-    await engine.step(lambda now: engine.dispatcher.heartbeat(robot_id=robot_id, now=now))
     now = utcnow()
     if row.last_heartbeat_at is None or now - row.last_heartbeat_at >= HEARTBEAT_WRITE_EVERY:
         row.last_heartbeat_at = now
         await session.commit()
-    out = _out(row, engine)
-    assert out.lease_expires_at is not None
+    await session.close()  # no connection is held while the engine works
+    lease = await engine.heartbeat(robot_id=robot_id)
+    _, active = engine.robot(robot_id)
     return HeartbeatOut(
-        robot_id=robot_id, lease_expires_at=out.lease_expires_at, active_ride=out.active_ride
+        robot_id=robot_id,
+        lease_expires_at=to_datetime(lease),
+        active_ride=RideOut.of(active) if active else None,
     )

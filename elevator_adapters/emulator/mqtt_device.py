@@ -18,7 +18,7 @@ import aiomqtt
 from elevator_adapters.emulator.device import Device, DeviceSession
 from elevator_adapters.mqtt import OFFLINE, QOS, MqttTopics
 from elevator_adapters.protocol import MAX_LINE_BYTES
-from elevator_adapters.tasks import cancel_and_wait
+from fleet_tasks import cancel_and_wait
 from site_model import MqttAdapterSpec
 
 __all__ = ["MqttDevice"]

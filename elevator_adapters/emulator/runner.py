@@ -22,7 +22,7 @@ from elevator_adapters.emulator.simulation import CarSimulation
 from elevator_adapters.emulator.tcp_server import DeviceServer
 from elevator_adapters.emulator.truth import TruthPublisher
 from elevator_adapters.exceptions import EmulatorError
-from elevator_adapters.tasks import cancel_and_wait
+from fleet_tasks import cancel_and_wait
 from site_model import ElevatorSpec, MqttAdapterSpec, Site, TcpAdapterSpec
 
 __all__ = ["EmulatedCar", "Emulator", "car_params"]

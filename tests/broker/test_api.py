@@ -53,7 +53,7 @@ async def test_health_and_openapi(broker) -> None:
         assert (await anonymous.get("/healthz")).json() == {"status": "ok"}
         ready = await anonymous.get("/readyz")
         assert ready.status_code == 200
-        assert ready.json()["checks"] == {"database": "ok", "engine": "ok"}
+        assert ready.json()["checks"] == {"database": "ok", "live_store": "ok", "engine": "ok"}
         spec = (await anonymous.get("/openapi.json")).json()
         assert "/api/v1/rides" in spec["paths"]
 

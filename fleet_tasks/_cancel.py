@@ -10,19 +10,22 @@ has ended; our own code waits with `asyncio.timeout`, which has no such gap.
 from __future__ import annotations
 
 import asyncio
+import logging
 from typing import Any
 
 __all__ = ["cancel_and_wait"]
 
+log = logging.getLogger(__name__)
+
 
 async def cancel_and_wait(*tasks: asyncio.Task[Any] | None, retry_s: float = 0.2) -> None:
     """Cancel the tasks and wait until all have ended, cancelling again those that carry on.
-    Their exceptions are retrieved (and dropped): a stopped task's failure is not news."""
+    A task that had failed before it was cancelled has its exception logged, not lost."""
     pending = {task for task in tasks if task is not None and not task.done()}
     while pending:
         for task in pending:
             task.cancel()
         _, pending = await asyncio.wait(pending, timeout=retry_s)
     for task in tasks:
-        if task is not None and not task.cancelled():
-            task.exception()
+        if task is not None and not task.cancelled() and task.exception() is not None:
+            log.error("task %s had failed: %r", task.get_name(), task.exception())

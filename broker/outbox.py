@@ -1,0 +1,178 @@
+"""The outbox: ride changes leave the engine here, are stored in order, then announced.
+
+The engine adds every step's ride changes (`add`) and goes on at once: no database I/O runs
+under its lock. One writer task stores what is pending in one transaction per batch, so that
+fifty robots asking at once cost a few commits, not fifty. A request waits on the `Receipt` of
+its step: it is answered only once its change is stored, never before.
+
+Errors are told apart by kind:
+- transient (the connection is lost, the database is locked or down, the pool is exhausted):
+  the whole batch stays pending and is tried again with a capped backoff; nothing is lost;
+- permanent (a row the database refuses: a constraint, data it cannot hold): the batch is
+  split and stored ride by ride, so that one bad ride never blocks the others; the rides that
+  cannot be stored are reported (`failed`, the log, ``/readyz``) and their receipts fail.
+
+Every change is announced (`on_stored`) after it is stored, in the order the engine made it.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+from sqlalchemy import exc as sa
+from sqlalchemy.ext.asyncio import AsyncSession, async_sessionmaker
+
+from broker.core.ride import Ride
+from broker.rides import service as rides
+
+__all__ = ["NotStored", "Outbox", "is_transient"]
+
+log = logging.getLogger(__name__)
+
+
+class NotStored(Exception):
+    """A change the broker could not store (yet). `transient`: it is kept and stored once the
+    database answers again; otherwise the database refused it for good."""
+
+    def __init__(self, message: str, *, transient: bool) -> None:
+        super().__init__(message)
+        self.transient = transient
+
+
+def is_transient(exc: BaseException) -> bool:
+    """Worth retrying as it is: the database or the connection to it, not the data."""
+    if isinstance(exc, sa.DBAPIError) and exc.connection_invalidated:
+        return True
+    return isinstance(
+        exc,
+        sa.OperationalError | sa.InterfaceError | sa.TimeoutError | OSError | TimeoutError,
+    )
+
+
+@dataclass(slots=True)
+class _Batch:
+    rides: dict[str, Ride] = field(default_factory=dict)  # the last version of each
+    changes: list[Ride] = field(default_factory=list)  # every version, in order
+    receipts: list[tuple[frozenset[str], asyncio.Future[None]]] = field(default_factory=list)
+
+    def before(self, later: _Batch) -> _Batch:
+        """This batch followed by a later one, as one."""
+        return _Batch(
+            {**self.rides, **later.rides},
+            self.changes + later.changes,
+            self.receipts + later.receipts,
+        )
+
+
+class Outbox:
+    def __init__(
+        self,
+        sessionmaker: async_sessionmaker[AsyncSession],
+        *,
+        on_stored: Callable[[Ride], None],
+        backoff_initial_s: float = 0.05,
+        backoff_max_s: float = 2.0,
+    ) -> None:
+        self._sessionmaker = sessionmaker
+        self._on_stored = on_stored
+        self._initial, self._max = backoff_initial_s, backoff_max_s
+        self._pending = _Batch()
+        self._wake = asyncio.Event()
+        self.failed: dict[str, str] = {}  # ride id -> why it could not be stored
+        self.last_error: str | None = None  # the last transient error, until a batch is stored
+
+    def add(self, changes: list[Ride]) -> asyncio.Future[None]:
+        """Queue these ride changes. The receipt is done once they are stored, or fails with
+        `NotStored` if the database refused one of them."""
+        receipt: asyncio.Future[None] = asyncio.get_running_loop().create_future()
+        # a waiter that gave up (its request answered 503) leaves the outcome to the log
+        receipt.add_done_callback(lambda f: f.cancelled() or f.exception())
+        if not changes:
+            receipt.set_result(None)
+            return receipt
+        batch = self._pending
+        for ride in changes:
+            batch.rides[ride.id] = ride
+            batch.changes.append(ride)
+        batch.receipts.append((frozenset(r.id for r in changes), receipt))
+        self._wake.set()
+        return receipt
+
+    @property
+    def pending(self) -> int:
+        return len(self._pending.rides)
+
+    async def run(self) -> None:
+        """The writer: store pending batches until cancelled."""
+        while True:
+            await self._wake.wait()
+            self._wake.clear()
+            await self.flush()
+
+    async def flush(self) -> None:
+        """Store what is pending now (retrying transient errors until it is stored)."""
+        batch, self._pending = self._pending, _Batch()
+        if not batch.changes:
+            return
+        delay = self._initial
+        while True:
+            try:
+                refused = await self._store(batch)
+                break
+            except asyncio.CancelledError:  # stopping: keep it for the last flush
+                self._pending = batch.before(self._pending)
+                raise
+            except Exception as exc:
+                if not is_transient(exc):
+                    raise
+                self.last_error = f"{type(exc).__name__}: {exc}"
+                log.warning(
+                    "could not store %d rides (%s); retrying in %.2f s",
+                    len(batch.rides),
+                    self.last_error,
+                    delay,
+                )
+                await asyncio.sleep(delay)
+                delay = min(self._max, delay * 2)
+        self.last_error = None
+        for ride in batch.changes:
+            if ride.id not in refused:
+                self._on_stored(ride)
+        for ride_ids, receipt in batch.receipts:
+            if receipt.done():  # its waiter gave up
+                continue
+            bad = {r: refused[r] for r in ride_ids if r in refused}
+            if bad:
+                why = "; ".join(f"ride {r}: {m}" for r, m in bad.items())
+                receipt.set_exception(NotStored(why, transient=False))
+            else:
+                receipt.set_result(None)
+
+    async def _store(self, batch: _Batch) -> dict[str, str]:
+        """Store the batch in one transaction, or ride by ride if the database refuses it.
+        Returns the rides it refused, with why."""
+        try:
+            await self._save(list(batch.rides.values()))
+            return {}
+        except Exception as exc:
+            if is_transient(exc):
+                raise
+        refused: dict[str, str] = {}
+        for ride in batch.rides.values():
+            try:
+                await self._save([ride])
+            except Exception as exc:
+                if is_transient(exc):
+                    raise
+                refused[ride.id] = f"{type(exc).__name__}: {str(exc).splitlines()[0]}"
+                log.error("ride %s cannot be stored: %s", ride.id, refused[ride.id])
+        self.failed.update(refused)
+        return refused
+
+    async def _save(self, batch: list[Ride]) -> None:
+        async with self._sessionmaker() as session:
+            await rides.save_rides(session, batch)
+            await session.commit()

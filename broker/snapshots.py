@@ -1,0 +1,79 @@
+"""What the engine hands out of a car: a frozen `CarSnapshot`, taken under the engine's lock.
+
+The elevators package turns it into its API view (`ElevatorOut`); the live store mirrors it as
+JSON for other processes. Plain data: no HTTP schema, no I/O.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+from typing import Any
+
+from broker.core.car import Car
+
+
+@dataclass(frozen=True, slots=True)
+class FloorSnapshot:
+    value: str | None
+    confidence: float
+    source: str
+
+
+@dataclass(frozen=True, slots=True)
+class CapacitySnapshot:
+    robots: int | None
+    area_m2: float | None
+
+
+@dataclass(frozen=True, slots=True)
+class StopSnapshot:
+    floor: str
+    pickups: list[str]
+    dropoffs: list[str]
+
+
+@dataclass(frozen=True, slots=True)
+class CarSnapshot:
+    id: str
+    floors: list[str]
+    mode: str
+    mode_reason: str | None
+    adapter: str
+    health: str
+    assignable: bool
+    phase: str
+    door: str
+    door_held: bool
+    pressed_floors: list[str]
+    motion: str
+    holders: list[str]
+    floor: FloorSnapshot
+    capacity: CapacitySnapshot
+    riders: list[str]
+    plan: list[StopSnapshot]
+
+    def as_json(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+def car_snapshot(car: Car, *, adapter: str, riders: list[str]) -> CarSnapshot:
+    estimate = car.floor
+    return CarSnapshot(
+        id=car.id,
+        floors=list(car.spec.floors),
+        mode=str(car.mode),
+        mode_reason=car.mode_reason,
+        adapter=adapter,
+        health=str(car.health),
+        assignable=car.assignable,
+        phase=str(car.phase),
+        door=str(car.door),
+        door_held=car.door_held,
+        pressed_floors=sorted(car.asked),
+        motion=str(car.motion),
+        holders=sorted(car.holds.grants),
+        floor=FloorSnapshot(estimate.value, round(estimate.confidence, 4), estimate.source),
+        capacity=CapacitySnapshot(car.spec.capacity.robots, car.spec.capacity.area_m2),
+        riders=riders,
+        plan=[StopSnapshot(s.floor, list(s.pickups), list(s.dropoffs)) for s in car.plan],
+    )
