@@ -24,9 +24,9 @@ import logging
 import uuid
 from collections.abc import Callable, Mapping
 from dataclasses import replace
+from functools import partial
 from typing import TypeVar
 
-from sqlalchemy import select
 from sqlalchemy.ext.asyncio import AsyncSession, async_sessionmaker
 
 from broker.clock import Clock
@@ -46,14 +46,14 @@ from broker.core.dispatcher import Dispatcher, Observation, Progress
 from broker.core.errors import IllegalTransition, RequestConflict, UnknownElevator, UnknownRide
 from broker.core.planner import Stop
 from broker.core.ride import Ride, RideState
-from broker.elevators.models import ElevatorRow
+from broker.elevators.service import load_modes
 from broker.events import EventBus
 from broker.live import LiveStore
 from broker.outbox import NotStored, Outbox
 from broker.rides import service as rides
 from broker.snapshots import CarSnapshot, car_snapshot
+from broker.workers import LiveMirror, send_commands
 from elevator_adapters.base import DeviceState, ElevatorAdapter
-from elevator_adapters.exceptions import AdapterError
 from fleet_tasks import Supervisor
 from site_model import Site
 
@@ -91,16 +91,14 @@ class Engine:
         self._commands: dict[str, asyncio.Queue[DeviceCommand]] = {
             car_id: asyncio.Queue() for car_id in self._adapters
         }
-        self._views: dict[str, CarSnapshot] = {}
-        self._unmirrored: set[str] = set()
-        self._mirror_wake = asyncio.Event()
+        self._mirror = LiveMirror(store)
         self.started = False
 
     # ------------------------------------------------------------------ life
 
     async def start(self) -> None:
         async with self._sessionmaker() as session:
-            modes = await self._load_modes(session)
+            modes = await load_modes(session, list(self.dispatcher.cars))
             active = [self._from_wall(r) for r in await rides.active_rides(session)]
             await session.commit()
 
@@ -118,12 +116,15 @@ class Engine:
         await self._step(restore)
         spawn = self.supervisor.spawn
         spawn("outbox", self.outbox.run)
-        spawn("live-store", self._mirror)
+        spawn("live-store", self._mirror.run)
         spawn("ticker", self._ticker)
         for car_id, adapter in self._adapters.items():
             adapter.start()
-            spawn(f"watch-{car_id}", lambda c=car_id, a=adapter: self._watch(c, a))
-            spawn(f"commands-{car_id}", lambda c=car_id, a=adapter: self._run_commands(c, a))
+            spawn(f"watch-{car_id}", partial(self._watch, car_id, adapter))
+            spawn(
+                f"commands-{car_id}",
+                partial(send_commands, car_id, self._commands[car_id], adapter),
+            )
         self.started = True
         log.info(
             "engine started: %d cars, %d rides resumed", len(self.dispatcher.cars), len(active)
@@ -233,12 +234,12 @@ class Engine:
 
     def car(self, elevator_id: str) -> CarSnapshot:
         try:
-            return self._views[elevator_id]
+            return self._mirror.latest[elevator_id]
         except KeyError:
             raise UnknownElevator(elevator_id) from None
 
     def cars(self) -> list[CarSnapshot]:
-        return [self._views[c] for c in sorted(self._views)]
+        return [self._mirror.latest[c] for c in sorted(self._mirror.latest)]
 
     def queue(self, elevator_id: str) -> tuple[list[Stop], list[Ride], list[Ride]]:
         """The car's stop plan, its rides in plan order, and the rides waiting for a car that
@@ -288,11 +289,8 @@ class Engine:
             views = [self._snapshot(car_id) for car_id in cars]
             receipt = self.outbox.add(changed)
         for view in views:
-            self._views[view.id] = view
-            self._unmirrored.add(view.id)
+            self._mirror.update(view)
             self._bus.publish("elevator", view)
-        if views:
-            self._mirror_wake.set()
         return value, changed, receipt
 
     async def _durable_step(self, fn: Input[T]) -> tuple[T, list[Ride]]:
@@ -361,18 +359,6 @@ class Engine:
     def _from_wall(self, ride: Ride) -> Ride:
         return _shift(ride, self.clock.from_wall)
 
-    async def _load_modes(self, session: AsyncSession) -> dict[str, tuple[Mode, str | None]]:
-        rows = {row.id: row for row in await session.scalars(select(ElevatorRow))}
-        for spec in self.site.elevators:
-            if spec.id not in rows:
-                rows[spec.id] = ElevatorRow(id=spec.id, mode=Mode.normal.value)
-                session.add(rows[spec.id])
-        return {
-            row.id: (Mode(row.mode), row.mode_reason)
-            for row in rows.values()
-            if row.id in self.dispatcher.cars
-        }
-
     # ------------------------------------------------------------------ background
 
     async def _ticker(self) -> None:
@@ -400,37 +386,6 @@ class Engine:
                 ),
             )
         )
-
-    async def _run_commands(self, car_id: str, adapter: ElevatorAdapter) -> None:
-        """Send one car's commands in the order the dispatcher gave them."""
-        queue = self._commands[car_id]
-        while True:
-            command = await queue.get()
-            try:
-                match command:
-                    case PressFloor(_, floor):
-                        await adapter.press_floor(floor)
-                    case HoldDoor():
-                        await adapter.hold_door()
-                    case ReleaseDoor():
-                        await adapter.release_door()
-            except AdapterError as exc:  # its health change reaches the dispatcher by _watch
-                log.warning("%s: %s failed: %s", car_id, type(command).__name__, exc)
-
-    async def _mirror(self) -> None:
-        """Put the cars' latest snapshots in the live store; on an error the supervisor
-        restarts this after a backoff and the cars not yet written are written then."""
-        while True:
-            await self._mirror_wake.wait()
-            self._mirror_wake.clear()
-            while self._unmirrored:
-                car_id = next(iter(self._unmirrored))
-                view = self._views[car_id]
-                self._mirror_wake.set()  # if the write fails, try again on restart
-                await self._store.put_car(car_id, view.as_json())
-                if self._views[car_id] is view:  # else a newer one came meanwhile
-                    self._unmirrored.discard(car_id)
-            self._mirror_wake.clear()
 
 
 def _shift(ride: Ride, convert: Callable[[float], float]) -> Ride:

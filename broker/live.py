@@ -25,6 +25,9 @@ class LiveStore(Protocol):
     async def ping(self) -> None:
         """Raise if the store cannot be reached."""
 
+    async def clear(self) -> None:
+        """Forget every view."""
+
     async def aclose(self) -> None: ...
 
 
@@ -45,6 +48,9 @@ class MemoryStore:
 
     async def ping(self) -> None:
         return None
+
+    async def clear(self) -> None:
+        self._cars.clear()
 
     async def aclose(self) -> None:
         self._cars.clear()
@@ -72,6 +78,9 @@ class RedisStore:
 
     async def ping(self) -> None:
         await self._redis.ping()
+
+    async def clear(self) -> None:
+        await self._redis.delete(self._cars_key)
 
     async def aclose(self) -> None:
         await self._redis.aclose()

@@ -21,11 +21,12 @@ log = logging.getLogger(__name__)
 async def cancel_and_wait(*tasks: asyncio.Task[Any] | None, retry_s: float = 0.2) -> None:
     """Cancel the tasks and wait until all have ended, cancelling again those that carry on.
     A task that had failed before it was cancelled has its exception logged, not lost."""
-    pending = {task for task in tasks if task is not None and not task.done()}
+    given = [task for task in tasks if task is not None]
+    pending = {task for task in given if not task.done()}
     while pending:
-        for task in pending:
-            task.cancel()
+        for running in pending:
+            running.cancel()
         _, pending = await asyncio.wait(pending, timeout=retry_s)
-    for task in tasks:
-        if task is not None and not task.cancelled() and task.exception() is not None:
+    for task in given:
+        if not task.cancelled() and task.exception() is not None:
             log.error("task %s had failed: %r", task.get_name(), task.exception())

@@ -14,6 +14,7 @@ from fastapi import FastAPI
 
 from broker.app import create_app
 from broker.auth.service import create_credential, create_robot_credential
+from broker.clock import Clock
 from broker.config import DatabaseSettings, LeaseSettings, LiveSettings, Settings
 from broker.db import create_engine, create_sessionmaker, upgrade_database
 from elevator_adapters.base import AdapterOptions
@@ -73,6 +74,7 @@ async def running_broker(
     migrate: bool = True,
     speedup: float = 1.0,
     live: LiveSettings | None = None,
+    clock: Clock | None = None,
 ) -> AsyncIterator[Broker]:
     if migrate:
         await upgrade_database(database_url)
@@ -82,7 +84,10 @@ async def running_broker(
         live=live or LiveSettings(),
     )
     app = create_app(
-        settings, site, adapter_factory=lambda spec: open_adapter(spec, options=FAST_ADAPTER)
+        settings,
+        site,
+        adapter_factory=lambda spec: open_adapter(spec, options=FAST_ADAPTER),
+        clock=clock,
     )
     server = uvicorn.Server(
         uvicorn.Config(app, host="127.0.0.1", port=0, log_level="warning", lifespan="on")

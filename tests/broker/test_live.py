@@ -19,8 +19,7 @@ async def store(request):
     try:
         yield store
     finally:
-        if isinstance(store, RedisStore):
-            await store._redis.delete(f"{store._cars_key}")
+        await store.clear()
         await store.aclose()
 
 
@@ -43,7 +42,7 @@ async def test_two_redis_stores_share_the_views() -> None:
         await writer.put_car("E1", {"id": "E1", "health": "connected"})
         assert await reader.car("E1") == {"id": "E1", "health": "connected"}
     finally:
-        await writer._redis.delete(f"{prefix}:cars")
+        await writer.clear()
         await writer.aclose()
         await reader.aclose()
 

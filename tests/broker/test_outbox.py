@@ -1,0 +1,117 @@
+"""The outbox on the real databases: one ride the database refuses never blocks the others,
+a database that is down loses nothing, and a receipt is done only once its change is stored."""
+
+from __future__ import annotations
+
+import asyncio
+from collections.abc import AsyncIterator
+
+import pytest
+from sqlalchemy.ext.asyncio import AsyncSession, async_sessionmaker
+
+from broker.core.ride import Ride, RideEvent, advance, new_ride
+from broker.db import create_engine, create_sessionmaker, upgrade_database
+from broker.outbox import NotStored, Outbox
+from broker.rides import service as rides
+from broker.robots.models import RobotRow
+
+
+def _ride(ride_id: str, *, robot: str = "amr-1", at: float = 1_700_000_000.0) -> Ride:
+    return new_ride(
+        ride_id=ride_id, robot_id=robot, client_request_id=f"req-{ride_id}", origin="0",
+        destination="2", footprint_m2=0.5, priority=0, at=at,
+    )  # fmt: skip
+
+
+@pytest.fixture
+async def sessions(empty_database_url: str) -> AsyncIterator[async_sessionmaker[AsyncSession]]:
+    await upgrade_database(empty_database_url)
+    engine = create_engine(empty_database_url)
+    maker = create_sessionmaker(engine)
+    async with maker() as session:
+        session.add(RobotRow(id="amr-1", name="amr-1", footprint_m2=0.5))
+        await session.commit()
+    try:
+        yield maker
+    finally:
+        await engine.dispose()
+
+
+async def _stored(maker: async_sessionmaker[AsyncSession], ride_id: str) -> Ride | None:
+    async with maker() as session:
+        return await rides.get_ride(session, ride_id)
+
+
+async def test_a_ride_the_database_refuses_does_not_block_the_others(sessions) -> None:
+    announced: list[str] = []
+    outbox = Outbox(sessions, on_stored=lambda ride: announced.append(ride.id))
+    good = outbox.add([_ride("good-1")])
+    bad = outbox.add([_ride("ghost-1", robot="ghost")])  # no such robot: a foreign key says no
+    await outbox.flush()
+    await good
+    with pytest.raises(NotStored) as refused:
+        await bad
+    assert not refused.value.transient
+    assert "ride ghost-1: IntegrityError" in str(refused.value)
+    assert outbox.failed.keys() == {"ghost-1"}
+    # what comes after is stored as ever, and only stored changes were announced
+    later = outbox.add([_ride("good-2")])
+    await outbox.flush()
+    await later
+    assert announced == ["good-1", "good-2"]
+    assert (await _stored(sessions, "good-1")) is not None
+    assert (await _stored(sessions, "good-2")) is not None
+    assert (await _stored(sessions, "ghost-1")) is None
+
+
+@pytest.mark.postgres
+async def test_a_nul_character_in_one_ride_blocks_no_other_on_postgresql(
+    sessions, empty_database_url: str
+) -> None:
+    if not empty_database_url.startswith("postgresql"):
+        pytest.skip("SQLite stores NUL characters")
+    outbox = Outbox(sessions, on_stored=lambda ride: None)
+    first = _ride("r-1")
+    outbox.add([first])
+    await outbox.flush()
+    cancelled = advance(first, RideEvent.accept, at=first.requested_at + 1, actor="x", cause="ok")
+    cancelled = advance(
+        cancelled, RideEvent.cancel, at=first.requested_at + 2, actor="x", cause="a\u0000b"
+    )
+    refused = outbox.add([cancelled])
+    other = outbox.add([_ride("r-2")])
+    await outbox.flush()
+    await other
+    with pytest.raises(NotStored, match="ride r-1: DataError"):
+        await refused
+    assert (await _stored(sessions, "r-1")).state == "requested"  # the last stored state
+    assert (await _stored(sessions, "r-2")) is not None
+
+
+async def test_while_the_database_is_down_nothing_is_lost_and_nothing_is_acknowledged(
+    sessions, tmp_path
+) -> None:
+    down = create_engine(f"sqlite+aiosqlite:///{tmp_path / 'no-such-folder' / 'x.db'}")
+    current = {"maker": create_sessionmaker(down)}
+    outbox = Outbox(
+        lambda: current["maker"](),  # type: ignore[arg-type,return-value]
+        on_stored=lambda ride: None,
+        backoff_initial_s=0.01,
+        backoff_max_s=0.05,
+    )
+    writer = asyncio.create_task(outbox.run())
+    try:
+        receipt = outbox.add([_ride("r-1")])
+        await asyncio.sleep(0.2)
+        assert not receipt.done()  # not stored, so not acknowledged
+        assert outbox.last_error is not None and "OperationalError" in outbox.last_error
+        assert outbox.pending == 0  # the batch is in the writer's hands, retried
+        current["maker"] = sessions  # the database answers again
+        async with asyncio.timeout(5):
+            await receipt
+        assert outbox.last_error is None
+        assert (await _stored(sessions, "r-1")) is not None
+    finally:
+        writer.cancel()
+        await asyncio.gather(writer, return_exceptions=True)
+        await down.dispose()
