@@ -211,7 +211,9 @@ class ProtocolClient(ElevatorAdapter):
         if not isinstance(greeting, Hello):
             raise ProtocolError(f"expected HELLO from the device, got {greeting}")
         if PROTOCOL_VERSION not in greeting.versions:
-            raise ProtocolError(f"device speaks versions {greeting.versions}, we speak 1")
+            raise ProtocolError(
+                f"device speaks versions {greeting.versions}, we speak {PROTOCOL_VERSION}"
+            )
         self._apply_hello(greeting)
         conn = self._connection = Connection(
             link, self._ids, self._apply_fields, self.options.command_timeout_s

@@ -36,7 +36,6 @@ class RideRow(Base):
     priority: Mapped[int] = mapped_column(default=0)
     footprint_m2: Mapped[float] = mapped_column()
     failure_reason: Mapped[str | None] = mapped_column(String(500))
-    boarded_floor: Mapped[str | None] = mapped_column(String(64))
     robot_at_hall: Mapped[bool] = mapped_column(default=False, doc="the robot waits at the door")
     created_at: Mapped[datetime] = mapped_column(default=utcnow)
     updated_at: Mapped[datetime] = mapped_column(default=utcnow, onupdate=utcnow)
