@@ -2,7 +2,7 @@
 
 Variables are prefixed ``BROKER_`` and nested groups use ``__``: ``BROKER_DATABASE__URL``,
 ``BROKER_DISPATCH__POLICY=fcfs_exclusive``, ``BROKER_LEASES__TTL_S=15``,
-``BROKER_ADAPTERS__COMMAND_TIMEOUT_S=3``. Every group is documented in ``docs/settings.md``.
+``BROKER_ADAPTERS__COMMAND_TIMEOUT_S=3``. Every setting is documented in ``docs/api.md`` (Settings).
 Nothing is built here: the FastAPI lifespan and the CLI read `get_settings()` and build engines
 and clients from it; `dispatch_config` and `adapter_options` map the groups onto what the core
 and the adapters take, in one place each.
