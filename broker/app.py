@@ -17,6 +17,7 @@ from fastapi.responses import JSONResponse
 from sqlalchemy import text
 
 from broker import errors
+from broker.auth.authenticator import Authenticator
 from broker.clock import Clock
 from broker.config import Settings, adapter_options
 from broker.db import create_engine, create_sessionmaker
@@ -52,7 +53,14 @@ def create_app(
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
-        db = create_engine(settings.database.url, echo=settings.database.echo)
+        database = settings.database
+        db = create_engine(
+            database.url,
+            echo=database.echo,
+            pool_size=database.pool_size,
+            max_overflow=database.max_overflow,
+            pool_timeout_s=database.pool_timeout_s,
+        )
         sessionmaker = create_sessionmaker(db)
         bus = EventBus()
         live = store or (
@@ -72,16 +80,20 @@ def create_app(
             adapters=adapters,
             clock=clock or Clock(),
         )
+        authenticator = Authenticator(sessionmaker)
         app.state.sessionmaker = sessionmaker
+        app.state.authenticator = authenticator
         app.state.bus = bus
         app.state.store = live
         app.state.engine = engine
         app.state.site = site
         await engine.start()
+        engine.supervisor.spawn("token-usage", authenticator.run)
         try:
             yield
         finally:
             await engine.stop()
+            await authenticator.flush()
             await live.aclose()
             await db.dispose()
 

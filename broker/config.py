@@ -34,6 +34,18 @@ class DatabaseSettings(_Group):
         description="SQLAlchemy async URL: sqlite+aiosqlite:///path or postgresql+asyncpg://...",
     )
     echo: bool = False
+    pool_size: int = Field(
+        default=10, ge=1, le=200, description="PostgreSQL connections kept (SQLite: one)"
+    )
+    max_overflow: int = Field(
+        default=10, ge=0, le=200, description="PostgreSQL connections beyond pool_size"
+    )
+    pool_timeout_s: float = Field(
+        default=2.0,
+        gt=0,
+        le=60,
+        description="a request that gets no connection this long is answered 503",
+    )
     ack_timeout_s: float = Field(
         default=5.0,
         gt=0,

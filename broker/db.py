@@ -133,11 +133,23 @@ def _configure_sqlite(engine: AsyncEngine) -> None:
         connection.exec_driver_sql("BEGIN")
 
 
-def create_engine(url: str, *, echo: bool = False) -> AsyncEngine:
+def create_engine(
+    url: str,
+    *,
+    echo: bool = False,
+    pool_size: int = 10,
+    max_overflow: int = 10,
+    pool_timeout_s: float = 30.0,
+) -> AsyncEngine:
     """An async engine for ``sqlite+aiosqlite:///path`` or ``postgresql+asyncpg://...``.
 
-    For a SQLite file the parent folder is created. ``sqlite+aiosqlite://`` (in memory) uses
-    one shared connection, so every session sees the same database.
+    For a SQLite file the parent folder is created, and the engine has exactly one connection:
+    SQLite takes one writer at a time, and a second connection that read and then wants to
+    write fails at once with "database is locked" (its busy handler cannot help there). One
+    connection serialises the broker's short transactions instead; a request that cannot get
+    it within `pool_timeout_s` fails with the pool's `TimeoutError` (answered 503).
+    ``sqlite+aiosqlite://`` (in memory) uses one shared connection, so every session sees the
+    same database. PostgreSQL gets a pool of `pool_size` (+ `max_overflow`) connections.
     """
     parsed = make_url(url)
     if parsed.get_backend_name() == "sqlite":
@@ -147,10 +159,19 @@ def create_engine(url: str, *, echo: bool = False) -> AsyncEngine:
             engine = create_async_engine(url, echo=echo, poolclass=StaticPool)
         else:
             Path(database).expanduser().parent.mkdir(parents=True, exist_ok=True)
-            engine = create_async_engine(url, echo=echo)
+            engine = create_async_engine(
+                url, echo=echo, pool_size=1, max_overflow=0, pool_timeout=pool_timeout_s
+            )
         _configure_sqlite(engine)
         return engine
-    return create_async_engine(url, echo=echo, pool_pre_ping=True)
+    return create_async_engine(
+        url,
+        echo=echo,
+        pool_pre_ping=True,
+        pool_size=pool_size,
+        max_overflow=max_overflow,
+        pool_timeout=pool_timeout_s,
+    )
 
 
 def create_sessionmaker(engine: AsyncEngine) -> async_sessionmaker[AsyncSession]:

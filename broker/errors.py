@@ -14,6 +14,8 @@ Two layers, one style each:
   (no or bad token, with ``WWW-Authenticate: Bearer``) or 403;
 - a change the database did not store (`broker.outbox.NotStored`): 503 with ``Retry-After``
   while it is kept to be stored, 500 ``not_stored`` if the database refused it for good;
+- a database that is busy or unreachable (no connection within the pool's timeout, a lost
+  connection): 503 ``storage_unavailable`` with ``Retry-After``, never a hang or a 500;
 - request validation: 422 with ``fields``: one entry per bad field, its location and why.
 """
 
@@ -22,11 +24,12 @@ from __future__ import annotations
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
+from sqlalchemy import exc as sa
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from broker.auth.exceptions import AuthError
 from broker.core import errors as domain
-from broker.outbox import NotStored
+from broker.outbox import NotStored, is_transient
 
 _DOMAIN_STATUS: list[tuple[type[domain.DomainError], int, str]] = [
     (domain.IllegalTransition, 409, "illegal_transition"),
@@ -102,6 +105,15 @@ def install(app: FastAPI) -> None:
             body = error_body("storage_unavailable", str(exc))
             return JSONResponse(body, 503, headers={"Retry-After": "1"})
         return JSONResponse(error_body("not_stored", str(exc)), 500)
+
+    @app.exception_handler(sa.DBAPIError)
+    @app.exception_handler(sa.TimeoutError)
+    async def _database(_: Request, exc: Exception) -> JSONResponse:
+        if not is_transient(exc):
+            raise exc
+        message = f"the database is busy or unreachable ({type(exc).__name__}); try again"
+        body = error_body("storage_unavailable", message)
+        return JSONResponse(body, 503, headers={"Retry-After": "1"})
 
     @app.exception_handler(domain.DomainError)
     async def _domain(_: Request, exc: domain.DomainError) -> JSONResponse:

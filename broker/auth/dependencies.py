@@ -13,12 +13,15 @@ Usage in a router::
 
 from __future__ import annotations
 
+import re
 from collections.abc import AsyncIterator, Awaitable, Callable
 from typing import Annotated
 
 from fastapi import Depends, Request
+from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 from sqlalchemy.ext.asyncio import AsyncSession, async_sessionmaker
 
+from broker.auth.authenticator import Authenticator
 from broker.auth.exceptions import Forbidden, InvalidToken
 from broker.auth.service import OperatorRole, Principal, authenticate
 
@@ -41,23 +44,35 @@ async def get_session(request: Request) -> AsyncIterator[AsyncSession]:
         yield session
 
 
-async def get_principal(request: Request) -> Principal:
+# what the OpenAPI document shows (a security scheme on every route that needs a token); the
+# header itself is checked below, strictly
+_bearer = HTTPBearer(auto_error=False, description="a robot's or an operator's token")
+_HEADER = re.compile(r"(?i:bearer) ([!-~]+)")  # the scheme, one space, the token (no spaces)
+
+
+async def get_principal(
+    request: Request,
+    _scheme: Annotated[HTTPAuthorizationCredentials | None, Depends(_bearer)],
+) -> Principal:
     """The caller named by ``Authorization: Bearer <token>``; `InvalidToken` otherwise.
 
-    Uses a short session of its own, committed at once, so that the ``last_used_at`` refresh
-    neither depends on nor mixes with the request's own transaction.
+    The header must be exactly the scheme (``Bearer``, any case, as RFC 7235 says), one space
+    and the token: anything else is refused, never guessed at. The principal comes from the
+    app's `Authenticator` (cached, last use noted without a write per request).
     """
     header = request.headers.get("authorization")
     if header is None:
         raise InvalidToken("missing Authorization header")
-    scheme, _, token = header.partition(" ")
-    token = token.strip()
-    if scheme.lower() != "bearer" or not token or " " in token:
+    match = _HEADER.fullmatch(header)
+    if match is None:
         raise InvalidToken("Authorization header must be 'Bearer <token>'")
-    async with _sessionmaker(request)() as session:
-        principal = await authenticate(session, token=token)
-        await session.commit()
-    return principal
+    authenticator: Authenticator | None = getattr(request.app.state, "authenticator", None)
+    if authenticator is None:  # an app without the broker's lifespan (tests of the deps)
+        async with _sessionmaker(request)() as session:
+            principal = await authenticate(session, token=match.group(1))
+            await session.commit()
+        return principal
+    return await authenticator.principal(match.group(1))
 
 
 def require_operator(role: OperatorRole) -> Callable[..., Awaitable[Principal]]:

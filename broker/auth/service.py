@@ -11,7 +11,7 @@ import hashlib
 import re
 import secrets
 from dataclasses import dataclass
-from datetime import timedelta
+from datetime import datetime, timedelta
 from typing import Final, Literal
 
 from sqlalchemy import select
@@ -117,11 +117,9 @@ async def create_robot_credential(
     return await create_credential(session, kind="robot", subject=robot_id, role="robot")
 
 
-async def authenticate(session: AsyncSession, *, token: str) -> Principal:
-    """The principal of a bearer token; `InvalidToken` if it is unknown or revoked.
-
-    Refreshes ``last_used_at`` (at most once a minute) in the session: the caller commits.
-    """
+async def lookup(session: AsyncSession, *, token: str) -> tuple[Principal, datetime | None]:
+    """The principal of a bearer token and when it was last used (read only); `InvalidToken`
+    if it is unknown or revoked."""
     if not token or len(token) > _MAX_TOKEN_LENGTH:
         raise InvalidToken("invalid token")
     row = await session.scalar(
@@ -131,16 +129,30 @@ async def authenticate(session: AsyncSession, *, token: str) -> Principal:
         raise InvalidToken("invalid token")
     if row.revoked_at is not None:
         raise InvalidToken("token revoked")
-    now = utcnow()
-    if row.last_used_at is None or now - row.last_used_at >= LAST_USED_RESOLUTION:
-        row.last_used_at = now
-        await session.flush()
-    return Principal(
+    principal = Principal(
         kind=row.kind,  # type: ignore[arg-type]  (CHECK constraints keep these in range)
         subject=row.subject,
         role=row.role,  # type: ignore[arg-type]
         credential_id=row.id,
     )
+    return principal, row.last_used_at
+
+
+async def authenticate(session: AsyncSession, *, token: str) -> Principal:
+    """The principal of a bearer token; `InvalidToken` if it is unknown or revoked.
+
+    Refreshes ``last_used_at`` (at most once a minute) in the session: the caller commits.
+    The API authenticates through `broker.auth.authenticator.Authenticator` instead, which
+    caches principals and batches these writes.
+    """
+    principal, last_used = await lookup(session, token=token)
+    now = utcnow()
+    if last_used is None or now - last_used >= LAST_USED_RESOLUTION:
+        row = await session.get(CredentialRow, principal.credential_id)
+        assert row is not None
+        row.last_used_at = now
+        await session.flush()
+    return principal
 
 
 async def revoke(session: AsyncSession, *, credential_id: int) -> CredentialRow | None:

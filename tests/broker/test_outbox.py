@@ -89,9 +89,9 @@ async def test_a_nul_character_in_one_ride_blocks_no_other_on_postgresql(
 
 
 async def test_while_the_database_is_down_nothing_is_lost_and_nothing_is_acknowledged(
-    sessions, tmp_path
+    sessions,
 ) -> None:
-    down = create_engine(f"sqlite+aiosqlite:///{tmp_path / 'no-such-folder' / 'x.db'}")
+    down = create_engine("postgresql+asyncpg://postgres@127.0.0.1:9/nothing-listens-here")
     current = {"maker": create_sessionmaker(down)}
     outbox = Outbox(
         lambda: current["maker"](),  # type: ignore[arg-type,return-value]
@@ -104,7 +104,7 @@ async def test_while_the_database_is_down_nothing_is_lost_and_nothing_is_acknowl
         receipt = outbox.add([_ride("r-1")])
         await asyncio.sleep(0.2)
         assert not receipt.done()  # not stored, so not acknowledged
-        assert outbox.last_error is not None and "OperationalError" in outbox.last_error
+        assert outbox.last_error is not None and "refused" in outbox.last_error.lower()
         assert outbox.pending == 0  # the batch is in the writer's hands, retried
         current["maker"] = sessions  # the database answers again
         async with asyncio.timeout(5):

@@ -1,0 +1,82 @@
+"""`Authenticator`: who a bearer token is, without a database round trip per request.
+
+A fleet sends a request per robot every second or so: reading the token's row on each, and
+writing its ``last_used_at``, would make every request a database transaction. Here:
+- a token's principal is cached for `cache_s` seconds (so a token revoked from the command line
+  is refused within that time, by every broker process);
+- ``last_used_at`` is bookkeeping: uses are noted in memory and written in one transaction
+  every `flush_s` seconds (at most once a minute per credential, as before), by `run`.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import time
+from datetime import datetime
+
+from sqlalchemy import bindparam, update
+from sqlalchemy.ext.asyncio import AsyncSession, async_sessionmaker
+
+from broker.auth.models import CredentialRow
+from broker.auth.service import LAST_USED_RESOLUTION, Principal, hash_token, lookup
+from broker.db import utcnow
+
+__all__ = ["Authenticator"]
+
+
+class Authenticator:
+    def __init__(
+        self,
+        sessionmaker: async_sessionmaker[AsyncSession],
+        *,
+        cache_s: float = 5.0,
+        flush_s: float = 10.0,
+    ) -> None:
+        self._sessionmaker = sessionmaker
+        self._cache_s, self._flush_s = cache_s, flush_s
+        # token hash -> (principal, when its last use was written or noted, monotonic expiry)
+        self._cache: dict[str, tuple[Principal, datetime | None, float]] = {}
+        self._used: dict[int, datetime] = {}  # credential id -> last use not yet written
+
+    async def principal(self, token: str) -> Principal:
+        """The principal of `token`; `InvalidToken` if it is unknown or revoked."""
+        key = hash_token(token)
+        cached = self._cache.get(key)
+        now = time.monotonic()
+        if cached is None or cached[2] <= now:
+            async with self._sessionmaker() as session:
+                principal, last_used = await lookup(session, token=token)
+            cached = (principal, last_used, now + self._cache_s)
+            if len(self._cache) > 100_000:  # bounded: forget everything rather than grow
+                self._cache.clear()
+            self._cache[key] = cached
+        principal, last_used, expiry = cached
+        at = utcnow()
+        if last_used is None or at - last_used >= LAST_USED_RESOLUTION:
+            self._used[principal.credential_id] = at
+            self._cache[key] = (principal, at, expiry)
+        return principal
+
+    async def run(self) -> None:
+        while True:
+            await asyncio.sleep(self._flush_s)
+            await self.flush()
+
+    async def flush(self) -> None:
+        """Write the noted uses in one transaction (kept for the next try if it fails)."""
+        used, self._used = self._used, {}
+        if not used:
+            return
+        try:
+            async with self._sessionmaker() as session:
+                await session.execute(
+                    update(CredentialRow)
+                    .where(CredentialRow.id == bindparam("credential"))
+                    .values(last_used_at=bindparam("at")),
+                    [{"credential": c, "at": at} for c, at in used.items()],
+                    execution_options={"synchronize_session": False},
+                )
+                await session.commit()
+        except BaseException:
+            self._used = {**used, **self._used}
+            raise
