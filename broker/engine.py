@@ -20,20 +20,20 @@ from sqlalchemy import select
 from sqlalchemy.ext.asyncio import AsyncSession, async_sessionmaker
 
 from broker.config import Settings
-from broker.core.car import (
-    Car,
+from broker.core.car import Car, Mode
+from broker.core.config import DispatchConfig, Policy
+from broker.core.dispatcher import Dispatcher
+from broker.core.effects import (
     CarChanged,
     DeviceCommand,
-    DoorState,
     Effect,
     HoldDoor,
-    Mode,
     PressFloor,
     ReleaseDoor,
     RideChanged,
 )
-from broker.core.dispatcher import DispatchConfig, Dispatcher
 from broker.core.holds import HoldCaps
+from broker.core.inputs import DoorState, Health
 from broker.core.ride import Ride
 from broker.elevators.models import ElevatorRow
 from broker.events import EventBus
@@ -52,7 +52,7 @@ Step = Callable[[float], list[Effect]]
 
 def dispatch_config(settings: Settings) -> DispatchConfig:
     return DispatchConfig(
-        policy=settings.scheduler.policy,
+        policy=Policy(settings.scheduler.policy),
         holds=HoldCaps(
             request_s=settings.holds.request_s, stop_total_s=settings.holds.stop_total_s
         ),
@@ -68,7 +68,7 @@ def car_view(car: Car, dispatcher: Dispatcher) -> dict[str, Any]:
         "floors": list(car.spec.floors),
         "mode": car.mode.value,
         "mode_reason": car.mode_reason,
-        "adapter": car.spec.adapter.type,
+        "adapter": dispatcher.site.elevator(car.id).adapter.type,
         "health": car.health,
         "assignable": car.assignable,
         "phase": car.phase.value,
@@ -82,7 +82,7 @@ def car_view(car: Car, dispatcher: Dispatcher) -> dict[str, Any]:
             "confidence": round(estimate.confidence, 4),
             "source": estimate.source,
         },
-        "capacity": {"robots": car.spec.capacity.robots, "area_m2": car.spec.capacity.area_m2},
+        "capacity": {"robots": car.spec.robots, "area_m2": car.spec.area_m2},
         "riders": [
             r.id
             for r in dispatcher.rides.values()
@@ -250,7 +250,7 @@ class Engine:
         await self.step(
             lambda now: self.dispatcher.adapter_state(
                 elevator_id=car_id,
-                health=state.health.value,
+                health=Health(state.health.value),
                 floor=state.floor,
                 door=door,
                 now=now,

@@ -24,9 +24,11 @@ import itertools
 import random
 from dataclasses import dataclass, field
 
-from broker.core.car import DoorState as BrokerDoor
-from broker.core.car import Effect, HoldDoor, PressFloor, ReleaseDoor
-from broker.core.dispatcher import DispatchConfig, Dispatcher, Observation, Progress
+from broker.core.config import DispatchConfig, Policy
+from broker.core.dispatcher import Dispatcher
+from broker.core.effects import Effect, HoldDoor, PressFloor, ReleaseDoor
+from broker.core.inputs import DoorState as BrokerDoor
+from broker.core.inputs import Health, Observation, Progress
 from broker.core.ride import Instruction, RideState, instruction
 from elevator_adapters.emulator.car import Car
 from elevator_adapters.emulator.runner import car_params
@@ -142,10 +144,16 @@ def _brokered(
     barometer: float | None,
 ) -> None:
     ids = (f"ride-{i}" for i in itertools.count())
-    d = Dispatcher(site, DispatchConfig(policy=policy, lease_ttl_s=60), new_id=lambda: next(ids))
+    d = Dispatcher(
+        site, DispatchConfig(policy=Policy(policy), lease_ttl_s=60), new_id=lambda: next(ids)
+    )
     for car_id in sims:
         d.adapter_state(
-            elevator_id=car_id, health="connected", floor=None, door=BrokerDoor.unknown, now=0.0
+            elevator_id=car_id,
+            health=Health.connected,
+            floor=None,
+            door=BrokerDoor.unknown,
+            now=0.0,
         )
     t, horizon = 0.0, 4 * 3600.0
     door_open = {car_id: False for car_id in sims}

@@ -1,14 +1,21 @@
-"""The live state of one car as the broker knows it, and the effects the core asks for."""
+"""The live state of one car as the broker knows it, and what the core needs to plan for it.
+
+`CarSpec` is the core's own summary of an elevator of the site file (floors, elevations,
+capacity, timing, whether it takes commands), built once by `car_spec`; nothing else in the
+core reads the site file's classes of a car.
+"""
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from enum import StrEnum
+from types import MappingProxyType
 
 from broker.core.floors import FloorEstimate, FloorEstimator
 from broker.core.holds import HoldBook, HoldCaps
+from broker.core.inputs import DoorState, Health
 from broker.core.planner import CarProfile, Stop
-from broker.core.ride import Ride
 from site_model import ElevatorSpec, Site
 
 
@@ -19,64 +26,57 @@ class Mode(StrEnum):
     operator_hold = "operator_hold"  # no new rides; riders finish their ride
 
 
-class DoorState(StrEnum):
-    closed = "closed"
-    opening = "opening"
-    open = "open"
-    closing = "closing"
-    unknown = "unknown"
-
-
 class Phase(StrEnum):
     idle = "idle"  # nothing pressed by the broker
     travelling = "travelling"  # the broker pressed the next stop's floor and waits for it
     at_stop = "at_stop"  # verified at the next stop; robots board and leave
 
 
-# health values reported by elevator_adapters (AdapterHealth) in which the device takes
-# commands (degraded: reconnecting, commands wait for the link up to their time-out)
-USABLE_HEALTH = frozenset({"connected", "degraded"})
+class Motion(StrEnum):
+    stopped = "stopped"
+    travelling = "travelling"
+    unknown = "unknown"
 
 
 @dataclass(frozen=True, slots=True)
-class PressFloor:
-    elevator_id: str
-    floor: str
+class CarSpec:
+    """What the core needs to plan for a car: built from the site file by `car_spec`."""
+
+    id: str
+    floors: tuple[str, ...]  # as the site file lists them
+    elevations: Mapping[str, float]  # floor -> metres
+    robots: int | None  # robot slots, None if only the area limits them
+    area_m2: float | None
+    speed_mps: float
+    accel_mps2: float
+    door_cycle_s: float  # open + dwell + close
+    commandable: bool  # it has a device that takes commands (not `adapter: none`)
 
 
-@dataclass(frozen=True, slots=True)
-class HoldDoor:
-    elevator_id: str
-
-
-@dataclass(frozen=True, slots=True)
-class ReleaseDoor:
-    elevator_id: str
-
-
-@dataclass(frozen=True, slots=True)
-class RideChanged:
-    ride: Ride
-
-
-@dataclass(frozen=True, slots=True)
-class CarChanged:
-    elevator_id: str
-
-
-Effect = PressFloor | HoldDoor | ReleaseDoor | RideChanged | CarChanged
-DeviceCommand = PressFloor | HoldDoor | ReleaseDoor
+def car_spec(spec: ElevatorSpec, site: Site) -> CarSpec:
+    timing = spec.timing
+    return CarSpec(
+        id=spec.id,
+        floors=tuple(spec.floors),
+        elevations=MappingProxyType({f: site.floor(f).elevation for f in spec.floors}),
+        robots=spec.capacity.robots,
+        area_m2=spec.capacity.area_m2,
+        speed_mps=timing.speed_mps,
+        accel_mps2=timing.accel_mps2,
+        door_cycle_s=timing.door_open_s + timing.door_dwell_s + timing.door_close_s,
+        commandable=spec.adapter.type != "none",
+    )
 
 
 @dataclass(slots=True)
 class Car:
-    spec: ElevatorSpec
+    spec: CarSpec
     profile: CarProfile
     estimator: FloorEstimator
     holds: HoldBook
     mode: Mode = Mode.normal
     mode_reason: str | None = None
-    health: str = "unknown"
+    health: Health = Health.unknown
     door: DoorState = DoorState.unknown
     phase: Phase = Phase.idle
     plan: list[Stop] = field(default_factory=list)
@@ -94,28 +94,28 @@ class Car:
 
     @property
     def commandable(self) -> bool:
-        return self.spec.adapter.type != "none"
+        return self.spec.commandable
 
     @property
     def usable(self) -> bool:
         """It can take commands now (a device that answers)."""
-        return self.commandable and self.health in USABLE_HEALTH
+        return self.commandable and self.health.usable
 
     @property
     def assignable(self) -> bool:
         """New rides may be given to it: in normal mode, with a device that is connected now
         (a device reconnecting still takes the commands of the rides it has)."""
-        return self.commandable and self.health == "connected" and self.mode is Mode.normal
+        return self.commandable and self.health is Health.connected and self.mode is Mode.normal
 
     @property
-    def motion(self) -> str:
+    def motion(self) -> Motion:
         """``stopped`` while its door is seen open (a car never moves with an open door),
         ``travelling`` once the door closed on a trip to a pressed floor, else ``unknown``."""
         if self.door in (DoorState.opening, DoorState.open, DoorState.closing):
-            return "stopped"
+            return Motion.stopped
         if self.door is DoorState.closed and self.phase is Phase.travelling:
-            return "travelling"
-        return "unknown"
+            return Motion.travelling
+        return Motion.unknown
 
     @property
     def floor(self) -> FloorEstimate:
@@ -132,24 +132,23 @@ class Car:
         return list(seen)
 
 
-def build_car(spec: ElevatorSpec, site: Site, caps: HoldCaps, *, transfer_s: float) -> Car:
-    elevations = {f: site.floor(f).elevation for f in spec.floors}
+def build_car(spec: CarSpec, caps: HoldCaps, *, transfer_s: float) -> Car:
+    elevations = spec.elevations
     ordered = sorted(spec.floors, key=elevations.__getitem__)
-    timing = spec.timing
     profile = CarProfile(
         elevations=elevations,
-        robots=spec.capacity.robots,
-        area_m2=spec.capacity.area_m2,
-        speed=timing.speed_mps,
-        accel=timing.accel_mps2,
+        robots=spec.robots,
+        area_m2=spec.area_m2,
+        speed=spec.speed_mps,
+        accel=spec.accel_mps2,
         start_delay_s=1.5,
-        door_cycle_s=timing.door_open_s + timing.door_dwell_s + timing.door_close_s,
+        door_cycle_s=spec.door_cycle_s,
         transfer_s=transfer_s,
     )
     estimator = FloorEstimator(
         floors=tuple(ordered),
         elevations=tuple(elevations[f] for f in ordered),
-        speed=timing.speed_mps,
-        accel=timing.accel_mps2,
+        speed=spec.speed_mps,
+        accel=spec.accel_mps2,
     )
     return Car(spec=spec, profile=profile, estimator=estimator, holds=HoldBook(caps))

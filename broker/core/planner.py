@@ -17,6 +17,7 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
 
+from broker.core.config import Policy
 from broker.core.floors import travel_time
 
 
@@ -132,7 +133,7 @@ def insert_ride(
     ride_id: str,
     origin: str,
     destination: str,
-    policy: str,
+    policy: Policy,
     promised: Mapping[str, float],
     max_delay_s: float,
     locked: int = 0,
@@ -146,7 +147,7 @@ def insert_ride(
     plan = list(plan)
     before = completion_times(profile, start_floor, plan)
     candidates: list[list[Stop]] = []
-    if policy == "fcfs_exclusive":
+    if policy == Policy.fcfs_exclusive:
         if not plan and not aboard.footprints:
             candidates.append([Stop(origin, (ride_id,)), Stop(destination, (), (ride_id,))])
         elif plan:
@@ -164,14 +165,14 @@ def insert_ride(
     all_footprints = {**footprints, ride_id: footprints[ride_id]}
     best: Insertion | None = None
     for candidate in candidates:
-        if policy == "fcfs_exclusive":
+        if policy == Policy.fcfs_exclusive:
             exclusive = all(len(s.pickups) + len(s.dropoffs) <= 1 for s in candidate)
             if not exclusive:
                 continue
         if not feasible(profile, candidate, aboard, all_footprints):
             continue
         after = completion_times(profile, start_floor, candidate)
-        if policy != "fcfs_exclusive" and any(
+        if policy != Policy.fcfs_exclusive and any(
             after[r] > promised.get(r, before.get(r, after[r])) + max_delay_s for r in before
         ):
             continue

@@ -10,8 +10,8 @@ from sqlalchemy.ext.asyncio import AsyncSession
 from broker.auth.dependencies import get_session, require_robot_or_operator
 from broker.auth.exceptions import Forbidden
 from broker.auth.service import Principal, authorize_robot
-from broker.core.dispatcher import Progress
 from broker.core.errors import IllegalTransition, RequestConflict
+from broker.core.inputs import Progress
 from broker.core.ride import Ride, RideState
 from broker.engine import Engine
 from broker.errors import InvalidInput, NotFound

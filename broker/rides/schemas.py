@@ -7,7 +7,7 @@ from typing import Annotated, Any
 
 from pydantic import BaseModel, ConfigDict, Field
 
-from broker.core.dispatcher import Observation, Progress
+from broker.core.inputs import Observation, Progress
 from broker.core.ride import Instruction, Ride, RideState, instruction
 from broker.rides.service import to_datetime
 

@@ -5,8 +5,9 @@ from pathlib import Path
 
 import pytest
 
-from broker.core.car import DoorState
-from broker.core.dispatcher import DispatchConfig, Dispatcher
+from broker.core.config import DispatchConfig
+from broker.core.dispatcher import Dispatcher
+from broker.core.inputs import DoorState, Health
 from site_model import Site, load_site
 
 ROOT = Path(__file__).resolve().parents[3]
@@ -49,6 +50,10 @@ def make_dispatcher(site: Site, **config) -> Dispatcher:
     for car in site.elevators:
         if car.adapter.type != "none":
             dispatcher.adapter_state(
-                elevator_id=car.id, health="connected", floor=None, door=DoorState.unknown, now=0.0
+                elevator_id=car.id,
+                health=Health.connected,
+                floor=None,
+                door=DoorState.unknown,
+                now=0.0,
             )
     return dispatcher

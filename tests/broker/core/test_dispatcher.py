@@ -6,8 +6,8 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from broker.core.car import DoorState, HoldDoor, Mode, PressFloor, ReleaseDoor, RideChanged
-from broker.core.dispatcher import Observation, Progress
+from broker.core.car import Mode
+from broker.core.effects import HoldDoor, PressFloor, ReleaseDoor, RideChanged
 from broker.core.errors import (
     IllegalTransition,
     NoCarInService,
@@ -18,6 +18,7 @@ from broker.core.errors import (
     UnknownFloor,
 )
 from broker.core.holds import HoldCaps
+from broker.core.inputs import DoorState, Health, Observation, Progress
 from broker.core.ride import RideState, replay
 
 from .conftest import make_dispatcher, make_site
@@ -194,13 +195,13 @@ def test_out_of_service_with_no_other_car_fails_waiting_rides_with_a_reason(pape
 def test_an_unreachable_device_takes_the_car_out_of_assignment(paper_site) -> None:
     d = make_dispatcher(paper_site)
     d.adapter_state(
-        elevator_id="E1", health="unavailable", floor=None, door=DoorState.unknown, now=1.0
+        elevator_id="E1", health=Health.unavailable, floor=None, door=DoorState.unknown, now=1.0
     )
     ride, effects = request(d, now=2.0)
     assert commands(effects) == []
     assert d.rides[ride.id].state is RideState.queued
     effects = d.adapter_state(
-        elevator_id="E1", health="connected", floor=None, door=DoorState.unknown, now=3.0
+        elevator_id="E1", health=Health.connected, floor=None, door=DoorState.unknown, now=3.0
     )
     assert commands(effects) == [PressFloor("E1", "2")]
 

@@ -15,9 +15,10 @@ import random
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
-from broker.core.car import HoldDoor, PressFloor, ReleaseDoor, RideChanged
-from broker.core.dispatcher import Dispatcher, Observation, Progress
+from broker.core.dispatcher import Dispatcher
+from broker.core.effects import HoldDoor, PressFloor, ReleaseDoor, RideChanged
 from broker.core.floors import travel_time
+from broker.core.inputs import Observation, Progress
 from broker.core.ride import RideState
 from site_model import Site
 
