@@ -17,7 +17,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from enum import StrEnum
 
-__all__ = ["Car", "CarEvent", "CarParams", "Direction", "DoorState"]
+__all__ = ["Car", "CarEvent", "CarEventKind", "CarParams", "Direction", "DoorState"]
 
 _STEP_S = 0.01  # integration step of the model, simulated seconds
 _LEVEL_M = 0.01  # a car this close to a floor, and almost still, is level with it
@@ -64,9 +64,16 @@ class CarParams:
             raise ValueError("floor elevations must increase from the bottom floor up")
 
 
+class CarEventKind(StrEnum):
+    ARRIVED = "arrived"
+    DOOR_OPENED = "door_opened"
+    DOOR_CLOSED = "door_closed"
+    DEPARTED = "departed"
+
+
 @dataclass(frozen=True)
 class CarEvent:
-    kind: str  # "arrived" | "door_opened" | "door_closed" | "departed"
+    kind: CarEventKind
     floor: str
     t: float
     direction: Direction | None
@@ -190,7 +197,9 @@ class Car:
             self.door_fraction = min(1.0, self.door_fraction + dt / p.door_open_s)
             if self.door_fraction >= 1.0:
                 self.door, self._dwell_s = DoorState.OPEN, p.door_dwell_s
-                self._events.append(CarEvent("door_opened", floor, self.t, self.direction))
+                self._events.append(
+                    CarEvent(CarEventKind.DOOR_OPENED, floor, self.t, self.direction)
+                )
         elif self.door is DoorState.OPEN:
             if not self.door_held:
                 self._dwell_s -= dt
@@ -203,7 +212,9 @@ class Car:
             self.door_fraction = max(0.0, self.door_fraction - dt / p.door_close_s)
             if self.door_fraction <= 0.0:
                 self.door = DoorState.CLOSED
-                self._events.append(CarEvent("door_closed", floor, self.t, self.direction))
+                self._events.append(
+                    CarEvent(CarEventKind.DOOR_CLOSED, floor, self.t, self.direction)
+                )
 
     # -- collective control ------------------------------------------------------------------
     def _calls_beyond(self, i: int, direction: Direction) -> bool:
@@ -227,7 +238,9 @@ class Car:
             if d is not None and self._calls_beyond(i, d):
                 self.direction = d
                 self._stop = None
-                self._events.append(CarEvent("departed", self.params.floors[i], self.t, d))
+                self._events.append(
+                    CarEvent(CarEventKind.DEPARTED, self.params.floors[i], self.t, d)
+                )
                 return
         # only calls at this very floor are left: serve them without moving
         self.car_calls.discard(i)
@@ -294,5 +307,5 @@ class Car:
         for hd in (Direction.UP, Direction.DOWN):
             if new_d in (None, hd):
                 self.hall_calls[hd].discard(i)
-        self._events.append(CarEvent("arrived", self.params.floors[i], self.t, new_d))
+        self._events.append(CarEvent(CarEventKind.ARRIVED, self.params.floors[i], self.t, new_d))
         self.door = DoorState.OPENING

@@ -13,7 +13,7 @@ from __future__ import annotations
 import random
 from dataclasses import dataclass, field
 
-from elevator_adapters.emulator.car import Car, CarEvent, Direction, DoorState
+from elevator_adapters.emulator.car import Car, CarEvent, CarEventKind, Direction, DoorState
 
 __all__ = ["CarSimulation", "Person"]
 
@@ -105,12 +105,12 @@ class CarSimulation:
 
     def _on_event(self, event: CarEvent) -> None:
         i = self.car.index(event.floor)
-        if event.kind == "arrived":
+        if event.kind is CarEventKind.ARRIVED:
             self.stops.append((event.t, event.floor))
-        elif event.kind == "door_opened":
+        elif event.kind is CarEventKind.DOOR_OPENED:
             self._alight(i)
             self._board(i, event.direction)
-        elif event.kind == "door_closed":
+        elif event.kind is CarEventKind.DOOR_CLOSED:
             # whoever could not get in (full car, other direction) calls again
             for d in {p.direction for p in self.waiting.get(i, [])}:
                 self.car.hall_calls[d].add(i)
