@@ -14,7 +14,7 @@ from typing import Any
 from broker.core import stops
 from broker.core.car import Car, Phase
 from broker.core.config import DispatchConfig
-from broker.core.effects import CarChanged, Effect, RideChanged
+from broker.core.effects import CarChanged, Outbox, RideChanged
 from broker.core.errors import IllegalTransition
 from broker.core.planner import remove_ride
 from broker.core.ride import Ride, RideEvent, RideState, advance, can
@@ -39,7 +39,7 @@ class Turn:
 
     fleet: Fleet
     now: float
-    out: list[Effect] = field(default_factory=list)
+    out: Outbox = field(default_factory=list)
 
     @property
     def config(self) -> DispatchConfig:
