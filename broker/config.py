@@ -17,7 +17,7 @@ from typing import Literal
 from pydantic import BaseModel, Field
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
-from broker.core.dispatcher import DispatchConfig
+from broker.core.config import DispatchConfig, Policy
 from broker.core.holds import HoldCaps
 from elevator_adapters.base import AdapterOptions
 
@@ -148,7 +148,7 @@ def get_settings() -> Settings:
 def dispatch_config(settings: Settings) -> DispatchConfig:
     d = settings.dispatch
     return DispatchConfig(
-        policy=d.policy,
+        policy=Policy(d.policy),
         holds=HoldCaps(
             request_s=settings.holds.request_s, stop_total_s=settings.holds.stop_total_s
         ),

@@ -31,19 +31,19 @@ from sqlalchemy.ext.asyncio import AsyncSession, async_sessionmaker
 
 from broker.clock import Clock
 from broker.config import Settings, dispatch_config
-from broker.core.car import (
+from broker.core.car import Mode
+from broker.core.dispatcher import Dispatcher
+from broker.core.effects import (
     CarChanged,
     DeviceCommand,
-    DoorState,
     Effect,
     HoldDoor,
-    Mode,
     PressFloor,
     ReleaseDoor,
     RideChanged,
 )
-from broker.core.dispatcher import Dispatcher, Observation, Progress
 from broker.core.errors import IllegalTransition, RequestConflict, UnknownElevator, UnknownRide
+from broker.core.inputs import DoorState, Health, Observation, Progress
 from broker.core.planner import Stop
 from broker.core.ride import Ride, RideState
 from broker.elevators.service import load_modes
@@ -85,6 +85,7 @@ class Engine:
         self._bus = bus
         self._store = store
         self._adapters = dict(adapters)
+        self._adapter_types = {spec.id: spec.adapter.type for spec in site.elevators}
         self._lock = asyncio.Lock()
         self.outbox = Outbox(sessionmaker, on_stored=lambda ride: bus.publish("ride", ride))
         self.supervisor = Supervisor()
@@ -319,7 +320,7 @@ class Engine:
             for r in self.dispatcher.rides.values()
             if r.elevator_id == car_id and r.state.robot_in_car
         ]
-        return car_snapshot(car, adapter=car.spec.adapter.type, riders=riders)
+        return car_snapshot(car, adapter=self._adapter_types[car_id], riders=riders)
 
     def _live_request(self, robot_id: str, client_request_id: str) -> Ride | None:
         return next(
@@ -377,7 +378,7 @@ class Engine:
             door = DoorState(state.door.value)
         except ValueError:
             door = DoorState.unknown
-        health, floor = state.health.value, state.floor
+        health, floor = Health(state.health.value), state.floor
         await self._step(
             lambda now: (
                 None,

@@ -73,7 +73,7 @@ def car_snapshot(car: Car, *, adapter: str, riders: list[str]) -> CarSnapshot:
         motion=str(car.motion),
         holders=sorted(car.holds.grants),
         floor=FloorSnapshot(estimate.value, round(estimate.confidence, 4), estimate.source),
-        capacity=CapacitySnapshot(car.spec.capacity.robots, car.spec.capacity.area_m2),
+        capacity=CapacitySnapshot(car.spec.robots, car.spec.area_m2),
         riders=riders,
         plan=[StopSnapshot(s.floor, list(s.pickups), list(s.dropoffs)) for s in car.plan],
     )

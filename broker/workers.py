@@ -10,7 +10,7 @@ from __future__ import annotations
 import asyncio
 import logging
 
-from broker.core.car import DeviceCommand, HoldDoor, PressFloor, ReleaseDoor
+from broker.core.effects import DeviceCommand, HoldDoor, PressFloor, ReleaseDoor
 from broker.live import LiveStore
 from broker.snapshots import CarSnapshot
 from elevator_adapters.base import ElevatorAdapter
