@@ -27,8 +27,11 @@ __all__ = [
     "Request",
     "Verb",
     "decode_line",
+    "encode_line",
+    "format_error",
     "format_fields",
     "format_line",
+    "format_message",
     "parse_device_line",
     "parse_request",
 ]
@@ -39,6 +42,8 @@ MAX_LINE_BYTES = 512  # including the terminating LF
 
 _ID = re.compile(r"^[0-9]{1,9}$")
 _TOKEN = re.compile(r"^[A-Za-z0-9_.+,\-]+$")
+_FLOOR = re.compile(r"^[A-Za-z0-9_.+\-]{1,64}$")  # a floor name, as in the site file
+_CLIENT = re.compile(r"^client=[\x21-\x7e]{1,64}$")  # HELLO's only optional field
 _PRINTABLE = re.compile(r"^[\x20-\x7e]*$")
 
 
@@ -89,7 +94,10 @@ FATAL_CODES = frozenset(
 
 
 class LineError(ValueError):
-    """A line that breaks the protocol; `request_id` is ``*`` when no id could be read."""
+    """A line that breaks the protocol; `request_id` is ``*`` when no id could be read.
+
+    The one error of this module: every decoder raises it (or returns), whatever the input.
+    """
 
     def __init__(self, code: ErrorCode, message: str, request_id: str = "*") -> None:
         super().__init__(f"{code} {message}")
@@ -151,14 +159,52 @@ def format_line(*parts: str) -> str:
     return line
 
 
+def encode_line(line: str) -> bytes:
+    """A line's bytes on the wire, LF added; `LineError` if it is not a valid line."""
+    if len(line) + 1 > MAX_LINE_BYTES:
+        raise LineError(ErrorCode.LINE_TOO_LONG, f"a line is at most {MAX_LINE_BYTES} bytes")
+    if not _PRINTABLE.match(line):
+        raise LineError(ErrorCode.SYNTAX, "only printable ASCII is allowed")
+    return line.encode("ascii") + b"\n"
+
+
+def format_error(request_id: str, code: str, message: str) -> str:
+    """``<id> ERR <code> <text>``, the text cut so that the line fits in `MAX_LINE_BYTES`."""
+    head = f"{request_id} ERR {code}"
+    room = MAX_LINE_BYTES - 1 - len(head) - 1
+    text = message[: max(room, 0)] if _PRINTABLE.match(message) else "?"
+    return f"{head} {text}" if text else head
+
+
+def format_message(message: Request | Hello | Reply | Event) -> str:
+    """The line (without LF) that `parse_request` / `parse_device_line` read back as `message`."""
+    if isinstance(message, Request):
+        return format_line(message.id, message.verb, *message.args)
+    if isinstance(message, Hello):
+        return format_line("HELLO", format_fields(message.fields))
+    if isinstance(message, Event):
+        return format_line("EVENT", format_fields(message.fields))
+    if message.kind == "ERR":
+        return format_line(message.id, "ERR", message.code) + (
+            f" {message.message}" if message.message else ""
+        )
+    return format_line(message.id, message.kind, format_fields(message.fields))
+
+
 def _parse_fields(tokens: list[str]) -> dict[str, str]:
     fields: dict[str, str] = {}
     for token in tokens:
         key, sep, value = token.partition("=")
         if not sep or not key:
-            raise ValueError(f"expected key=value, got {token!r}")
+            raise LineError(ErrorCode.SYNTAX, f"expected key=value, got {token[:40]!r}")
         fields[key] = value
     return fields
+
+
+def _arguments_valid(verb: Verb, args: tuple[str, ...]) -> bool:
+    if verb is Verb.HELLO:  # the version (checked by the device), then at most client=<name>
+        return bool(_TOKEN.match(args[0])) and all(_CLIENT.match(a) for a in args[1:])
+    return all(_FLOOR.match(a) for a in args)  # FLOOR's floor name; the others take none
 
 
 def parse_request(line: str) -> Request:
@@ -176,16 +222,16 @@ def parse_request(line: str) -> Request:
         raise LineError(ErrorCode.UNKNOWN_VERB, message, req_id) from None
     args = tuple(tokens[2:])
     low, high = _ARITY[verb]
-    if not low <= len(args) <= high or not all(_TOKEN.match(a) or "=" in a for a in args):
+    if not low <= len(args) <= high or not _arguments_valid(verb, args):
         raise LineError(ErrorCode.BAD_ARGUMENT, f"{verb} takes {low}..{high} arguments", req_id)
     return Request(req_id, verb, args)
 
 
 def parse_device_line(line: str) -> Hello | Reply | Event:
-    """A device's line (already decoded): greeting, reply or event. `ValueError` if neither."""
+    """A device's line (already decoded): greeting, reply or event; `LineError` if neither."""
     tokens = line.split(" ")
     if not tokens or not tokens[0]:
-        raise ValueError("empty line")
+        raise LineError(ErrorCode.SYNTAX, "empty line")
     head = tokens[0]
     if head == "HELLO":
         return Hello(_parse_fields(tokens[1:]))
@@ -199,4 +245,4 @@ def parse_device_line(line: str) -> Hello | Reply | Event:
             return Reply(head, "PONG")
         if kind == "ERR" and len(tokens) >= 3:
             return Reply(head, "ERR", code=tokens[2], message=" ".join(tokens[3:]))
-    raise ValueError(f"not a device line: {line[:60]!r}")
+    raise LineError(ErrorCode.SYNTAX, f"not a device line: {line[:60]!r}")
