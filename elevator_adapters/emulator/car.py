@@ -51,7 +51,6 @@ class CarParams:
     door_open_s: float = 2.5
     door_close_s: float = 3.0
     door_dwell_s: float = 4.0
-    release_dwell_s: float = 1.0  # door stays open this long after the open button is released
     speed_mps: float = 1.0
     accel_mps2: float = 0.8
     capacity_people: int = 8
@@ -145,7 +144,7 @@ class Car:
         if held and not self.door_held and self._stop is not None:
             self._reopen()
         if not held and self.door_held and self.door is DoorState.OPEN:
-            self._dwell_s = self.params.release_dwell_s
+            self._dwell_s = self.params.door_dwell_s  # released: its usual dwell, then it closes
         self.door_held = held
 
     def press_alarm(self) -> None:

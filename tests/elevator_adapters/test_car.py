@@ -89,7 +89,9 @@ def test_held_door_stays_open_and_reopens_while_closing() -> None:
     car.advance(60.0)
     assert car.door is DoorState.OPEN and not car.moving  # held: it does not leave
     car.set_door_hold(False)
-    assert run_until(car, lambda c: c.door is DoorState.CLOSING) <= PARAMS.release_dwell_s + 0.1
+    # released: the door closes after its usual dwell (the protocol's section 8), no sooner
+    closing_after = run_until(car, lambda c: c.door is DoorState.CLOSING)
+    assert abs(closing_after - PARAMS.door_dwell_s) <= 0.1
     run_until(car, lambda c: c.level_floor == "3")
 
 
