@@ -7,6 +7,10 @@ The door-open button is held while at least one session holds it. Safety, whatev
 does: a session's hold ends ``max_hold_s`` after its last ``KEEPOPEN``, when the session ends
 (connection dropped, idle timeout) or on ``CLOSE``. A device "with feedback" also reports floor,
 door and lit buttons; the paper's device reports only what it does itself (``held``).
+
+Admission (docs/device-protocol.md, section 2): at most ``max_clients`` sessions. A newcomer to
+a full device takes the slot of a *stale* session (no HELLO yet, or no request accepted for
+``idle_s / 2``), the stalest first; `open_session` returns None only when no session is stale.
 """
 
 from __future__ import annotations
@@ -25,28 +29,38 @@ from elevator_adapters.protocol import (
     Request,
     Verb,
     decode_line,
+    format_error,
     format_fields,
     format_line,
     parse_request,
 )
 
-__all__ = ["Device", "DeviceOptions", "DeviceSession"]
+__all__ = ["COMMAND_LOG", "Device", "DeviceOptions", "DeviceSession"]
+
+COMMAND_LOG = 1000  # accepted commands kept in `Device.commands` (the oldest are dropped)
 
 
 @dataclass(frozen=True)
 class DeviceOptions:
     max_hold_s: float = 30.0  # a hold lapses this long after its last KEEPOPEN
     idle_timeout_s: float = 15.0  # a client silent this long is disconnected
-    max_clients: int = 4
+    max_clients: int = 4  # simultaneous sessions (section 2 of the protocol)
+    admit_wait_s: float = 0.25  # TCP: a newcomer to a full device waits this long for a slot
     max_bad_lines: int = 8  # consecutive rejected lines before the device hangs up
     ack_delay_s: float = 0.0  # fault injection (TCP server): wait this long before every reply
+
+    def __post_init__(self) -> None:
+        if self.max_clients < 1 or self.max_hold_s <= 0 or self.idle_timeout_s <= 0:
+            raise ValueError("max_clients must be >= 1, max_hold_s and idle_timeout_s > 0")
 
 
 @dataclass(eq=False)
 class DeviceSession:
     id: int
     send: Callable[[str], None]  # queue one line to this client (never blocks)
-    last_rx: float
+    last_rx: float  # the last byte received (TCP) or message (MQTT): the idle timeout
+    hang_up: Callable[[], None] = lambda: None  # the transport ends the connection
+    last_ok: float = 0.0  # the last request accepted (or the connection): staleness
     ready: bool = False
     hold_until: float | None = None
     bad_lines: int = 0
@@ -60,9 +74,21 @@ class Device:
     feedback: bool = False
     options: DeviceOptions = field(default_factory=DeviceOptions)
     sessions: list[DeviceSession] = field(default_factory=list)
-    commands: list[tuple[float, str]] = field(default_factory=list)  # (sim t, line) accepted
+    # (sim t, line) of the accepted commands, the last `COMMAND_LOG` of them at least
+    commands: list[tuple[float, str]] = field(default_factory=list)
     _ids: itertools.count[int] = field(default_factory=lambda: itertools.count(1))
     _last_event: str = ""
+
+    def __post_init__(self) -> None:
+        """Refuse a car whose lines could not fit in `MAX_LINE_BYTES` (long or many floors)."""
+        floors = self.sim.car.params.floors
+        longest = max(floors, key=len)
+        worst = {"held": "1", "floor": longest, "door": "closing", "lit": ",".join(floors)}
+        for line in (self.greeting(), f"999999999 ACK version=1 {format_fields(worst)}"):
+            if len(line) + 1 > MAX_LINE_BYTES:
+                raise ValueError(
+                    f"{self.elevator_id}: a line of {len(line)} bytes: too many floors"
+                )
 
     # -- sessions ----------------------------------------------------------------------------
     def greeting(self) -> str:
@@ -74,24 +100,47 @@ class Device:
             "max_hold_s": f"{self.options.max_hold_s:g}",
             "idle_s": f"{self.options.idle_timeout_s:g}",
             "max_line": str(MAX_LINE_BYTES),
+            "max_clients": str(self.options.max_clients),
         }
         return format_line("HELLO", format_fields(fields))
 
     def open_session(
-        self, send: Callable[[str], None], *, greet: bool = True
+        self,
+        send: Callable[[str], None],
+        *,
+        greet: bool = True,
+        hang_up: Callable[[], None] = lambda: None,
     ) -> DeviceSession | None:
-        """A new client; None (after telling it why) when the device has no room for it.
+        """A new client, evicting the stalest stale session if the device is full.
 
-        `greet`: send the HELLO line first (TCP); on MQTT it is the retained status instead.
+        None when every slot is taken by a live session: the caller refuses the client
+        (`refusal`) or lets it wait. `greet`: send the HELLO line first (TCP); on MQTT it is
+        the retained status instead. `hang_up`: how the device ends this client's connection.
         """
         if len(self.sessions) >= self.options.max_clients:
-            send(f"* ERR {ErrorCode.TOO_MANY_CLIENTS} at most {self.options.max_clients} clients")
-            return None
-        session = DeviceSession(next(self._ids), send, self.clock())
+            victim = self.stalest()
+            if victim is None:
+                return None
+            victim.send(format_error("*", ErrorCode.TOO_MANY_CLIENTS, "evicted: stale session"))
+            self.close_session(victim)
+            victim.hang_up()
+        now = self.clock()
+        session = DeviceSession(next(self._ids), send, now, hang_up, last_ok=now)
         self.sessions.append(session)
         if greet:
             send(self.greeting())
         return session
+
+    def refusal(self) -> str:
+        limit = self.options.max_clients
+        return format_error("*", ErrorCode.TOO_MANY_CLIENTS, f"at most {limit} clients")
+
+    def stalest(self) -> DeviceSession | None:
+        """The session a newcomer may displace: not ready, or no request accepted for
+        ``idle_s / 2`` (the client's keepalive duty); the longest without one first."""
+        now, limit = self.clock(), self.options.idle_timeout_s / 2
+        stale = [s for s in self.sessions if not s.ready or now - s.last_ok >= limit]
+        return min(stale, key=lambda s: (s.ready, s.last_ok), default=None)
 
     def close_session(self, session: DeviceSession) -> None:
         if session in self.sessions:
@@ -118,9 +167,10 @@ class Device:
             session.bad_lines += 1
             fatal = exc.code in {ErrorCode.LINE_TOO_LONG, ErrorCode.BAD_VERSION}
             if session.bad_lines >= self.options.max_bad_lines and not fatal:
-                return f"* ERR {ErrorCode.TOO_MANY_ERRORS} {session.bad_lines} bad lines", True
-            return f"{exc.request_id} ERR {exc.code} {exc.message}", fatal
-        session.bad_lines = 0
+                text = f"{session.bad_lines} bad lines"
+                return format_error("*", ErrorCode.TOO_MANY_ERRORS, text), True
+            return format_error(exc.request_id, exc.code, exc.message), fatal
+        session.bad_lines, session.last_ok = 0, session.last_rx
         return reply, False
 
     def _execute(self, session: DeviceSession, req: Request) -> str:
@@ -134,7 +184,11 @@ class Device:
         if req.verb is Verb.PING:
             return f"{req.id} PONG"
         car = self.sim.car
+        if req.verb is Verb.STATUS:
+            return f"{req.id} ACK {self._state_fields()}"
         self.commands.append((car.t, f"{req.verb} {' '.join(req.args)}".rstrip()))
+        if len(self.commands) >= 2 * COMMAND_LOG:
+            del self.commands[:COMMAND_LOG]
         if req.verb is Verb.FLOOR:
             if req.args[0] not in car.params.floors:
                 raise LineError(ErrorCode.BAD_FLOOR, f"floor {req.args[0]} is not served", req.id)
@@ -152,14 +206,14 @@ class Device:
 
     # -- time and events ---------------------------------------------------------------------
     def tick(self) -> list[DeviceSession]:
-        """Lapse holds, find idle clients (returned: the caller hangs up), emit events."""
+        """Lapse holds, hang up on idle clients (returned), emit events."""
         now = self.clock()
         idle = [s for s in self.sessions if now - s.last_rx > self.options.idle_timeout_s]
         for session in idle:
-            session.send(
-                f"* ERR {ErrorCode.IDLE_TIMEOUT} nothing received for {now - session.last_rx:.1f} s"
-            )
+            text = f"nothing received for {now - session.last_rx:.1f} s"
+            session.send(format_error("*", ErrorCode.IDLE_TIMEOUT, text))
             self.close_session(session)
+            session.hang_up()
         for session in self.sessions:
             if session.hold_until is not None and now >= session.hold_until:
                 session.hold_until = None
@@ -184,6 +238,6 @@ class Device:
         line = f"EVENT {self._state_fields()}"
         if line != self._last_event:
             self._last_event = line
-            for session in self.sessions:
+            for session in list(self.sessions):
                 if session.ready:
                     session.send(line)

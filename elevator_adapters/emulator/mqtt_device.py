@@ -57,6 +57,11 @@ class MqttDevice:
             if known is session:
                 del self._sessions[client_id]
 
+    def _forget(self, client_id: str) -> None:
+        """The device ended this client's session (idle, evicted): its next request is new."""
+        if (session := self._sessions.get(client_id)) is not None:
+            self.hang_up(session)
+
     async def aclose(self) -> None:
         """A clean stop: sessions end (holds released), the retained status is cleared."""
         for session in self._sessions.values():
@@ -85,8 +90,12 @@ class MqttDevice:
     def _on_command(self, client_id: str, payload: bytes) -> None:
         session = self._sessions.get(client_id)
         if session is None:
-            session = self.device.open_session(self._sender(client_id), greet=False)
+            send = self._sender(client_id)
+            session = self.device.open_session(
+                send, greet=False, hang_up=lambda: self._forget(client_id)
+            )
             if session is None:
+                send(self.device.refusal())
                 return
             self._sessions[client_id] = session
         reply, fatal = self.device.handle(session, payload)

@@ -119,7 +119,11 @@ class Emulator:
                 rate_per_min=self._people_rate,
                 seed=self._seed * 1000 + n,
             )
-            device = Device(spec.id, sim, loop.time, spec.feedback, self._options)
+            try:
+                device = Device(spec.id, sim, loop.time, spec.feedback, self._options)
+            except ValueError as exc:
+                await self.aclose()
+                raise EmulatorError(str(exc)) from exc
             truth = TruthPublisher(self._zenoh, self.site.name, spec.id, self._truth_hz)
             emulated = EmulatedCar(spec, sim, device, truth)
             self.cars[spec.id] = emulated
@@ -154,10 +158,7 @@ class Emulator:
             dt, last = (now - last) * self.speedup, now
             for emulated in self.cars.values():
                 emulated.sim.advance(dt)
-                for session in emulated.device.tick():
-                    for transport in (emulated.server, emulated.mqtt):
-                        if transport is not None:
-                            transport.hang_up(session)
+                emulated.device.tick()  # hangs up on idle clients itself
                 emulated.device.emit_event()
                 emulated.truth.update(emulated.car, now)
 

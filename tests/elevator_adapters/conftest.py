@@ -18,6 +18,7 @@ from elevator_adapters.base import AdapterOptions
 from elevator_adapters.emulator.device import DeviceOptions
 from elevator_adapters.emulator.runner import Emulator
 from site_model import Site, load_site
+from tests.elevator_adapters.raw_client import RawClient
 
 SITE_FILE = Path(__file__).parents[2] / "examples" / "paper-building" / "site.yaml"
 
@@ -30,6 +31,13 @@ FAST = AdapterOptions(
     backoff_initial_s=0.02,
     backoff_max_s=0.1,
 )
+
+
+@pytest.fixture(autouse=True)
+async def close_raw_clients() -> AsyncIterator[None]:
+    yield
+    while RawClient.opened:
+        await RawClient.opened.pop().close()
 
 
 @pytest.fixture
