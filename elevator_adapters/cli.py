@@ -52,6 +52,10 @@ def register(subparsers: Any) -> None:
         help="the device hangs up on a client silent for this long (default 15)",
     )  # fmt: skip
     parser.add_argument(
+        "--max-clients", type=int, default=4, metavar="N",
+        help="simultaneous client sessions the device accepts (default 4)",
+    )  # fmt: skip
+    parser.add_argument(
         "--zenoh", choices=["off", "peer", "client"], default="peer",
         help="publish ground truth on zenoh in this mode (default peer)",
     )  # fmt: skip
@@ -77,6 +81,8 @@ def run(args: argparse.Namespace) -> int:
         raise CommandError(
             "--speedup, --max-hold and --idle-timeout must be > 0, --people-rate >= 0"
         )
+    if args.max_clients < 1:
+        raise CommandError("--max-clients must be at least 1")
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s: %(message)s")
     try:
         asyncio.run(_emulate(site, args))
@@ -103,7 +109,9 @@ def _open_zenoh(args: argparse.Namespace) -> Any:
 
 async def _emulate(site: Site, args: argparse.Namespace) -> None:
     session = _open_zenoh(args)
-    options = DeviceOptions(max_hold_s=args.max_hold, idle_timeout_s=args.idle_timeout)
+    options = DeviceOptions(
+        max_hold_s=args.max_hold, idle_timeout_s=args.idle_timeout, max_clients=args.max_clients
+    )
     try:
         async with Emulator(
             site, seed=args.seed, people_rate=args.people_rate, speedup=args.speedup,

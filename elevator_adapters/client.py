@@ -45,6 +45,7 @@ from elevator_adapters.link import (
     backoff_delay,
     capabilities_from_hello,
     hold_expiry,
+    idle_seconds,
     state_changes,
 )
 from elevator_adapters.protocol import (
@@ -76,6 +77,7 @@ class ProtocolClient(ElevatorAdapter):
         self._want_hold = False
         self._hold_sent_at = 0.0
         self._tries = 0
+        self._keepalive_s = options.keepalive_s  # lowered to fit the device's idle_s
         self._supervisor: asyncio.Task[None] | None = None
         self._unavailable_timer: asyncio.TimerHandle | None = None
 
@@ -208,6 +210,8 @@ class ProtocolClient(ElevatorAdapter):
             raise CommandTimeout(f"the device did not greet within {timeout:g} s") from exc
         except ValueError as exc:
             raise ProtocolError(f"garbage instead of the device's HELLO: {exc}") from exc
+        if isinstance(greeting, Reply) and greeting.id == "*":  # e.g. TOO_MANY_CLIENTS
+            raise ConnectionLost(f"device refused us: {greeting.code} {greeting.message}")
         if not isinstance(greeting, Hello):
             raise ProtocolError(f"expected HELLO from the device, got {greeting}")
         if PROTOCOL_VERSION not in greeting.versions:
@@ -244,7 +248,7 @@ class ProtocolClient(ElevatorAdapter):
         loop = asyncio.get_running_loop()
         while True:
             renew_every = self.capabilities.max_hold_s * self.options.hold_renew_fraction
-            due = conn.last_tx + self.options.keepalive_s
+            due = conn.last_tx + self._keepalive_s
             if self._want_hold:
                 due = min(due, self._hold_sent_at + renew_every)
             await asyncio.sleep(max(0.0, due - loop.time()))
@@ -252,12 +256,14 @@ class ProtocolClient(ElevatorAdapter):
             if self._want_hold and now >= self._hold_sent_at + renew_every:
                 self._hold_sent_at = now
                 await self._request(Verb.KEEPOPEN, internal=True)
-            elif now >= conn.last_tx + self.options.keepalive_s:
+            elif now >= conn.last_tx + self._keepalive_s:
                 await self._request(Verb.PING, internal=True)
 
     # -- state -------------------------------------------------------------------------------
     def _apply_hello(self, hello: Hello) -> None:
         capabilities = capabilities_from_hello(hello, self.options.default_max_hold_s)
+        # a session silent for idle_s / 2 may be evicted, for idle_s cut: stay well inside
+        self._keepalive_s = min(self.options.keepalive_s, idle_seconds(hello) / 3)
         if capabilities.floor_feedback != self.capabilities.floor_feedback:
             log.warning("%s: the device's feedback differs from the site file", self.elevator_id)
         self.capabilities = capabilities

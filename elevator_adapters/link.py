@@ -22,6 +22,7 @@ __all__ = [
     "backoff_delay",
     "capabilities_from_hello",
     "hold_expiry",
+    "idle_seconds",
     "state_changes",
 ]
 
@@ -64,6 +65,15 @@ def capabilities_from_hello(hello: Hello, default_max_hold_s: float) -> Capabili
     except ValueError as exc:
         raise ProtocolError(f"bad max_hold_s in the device's HELLO: {hello.fields}") from exc
     return Capabilities(floor_feedback=feedback, door_feedback=feedback, max_hold_s=max_hold)
+
+
+def idle_seconds(hello: Hello) -> float:
+    """The device's ``idle_s`` (infinite when absent or not a positive number)."""
+    try:
+        idle = float(hello.fields.get("idle_s", "inf"))
+    except ValueError:
+        return float("inf")
+    return idle if idle > 0 else float("inf")
 
 
 def hold_expiry(fields: dict[str, str]) -> float | None:

@@ -22,6 +22,15 @@ def test_emulate_is_registered_with_its_options() -> None:
     assert callable(args.func)
 
 
+def test_the_device_limits_are_options() -> None:
+    argv = ["emulate", "--site", str(SITE_FILE), "--max-clients", "2", "--idle-timeout", "9"]
+    args = build_parser().parse_args(argv)
+    assert (args.max_clients, args.idle_timeout) == (2, 9.0)
+    args = build_parser().parse_args(["emulate", "--site", str(SITE_FILE), "--max-clients", "0"])
+    with pytest.raises(CommandError, match="max-clients"):
+        args.func(args)
+
+
 def test_bad_site_is_a_user_error(tmp_path: Path) -> None:
     args = build_parser().parse_args(["emulate", "--site", str(tmp_path / "missing.yaml")])
     with pytest.raises(CommandError, match="cannot read the site file"):

@@ -324,3 +324,30 @@ def test_options_defaults_are_sane() -> None:
     options = AdapterOptions()
     assert options.keepalive_s * 2 < 15  # well inside the device's default idle timeout
     assert options.hold_renew_fraction < 1
+
+
+async def test_keepalive_fits_a_device_with_a_short_idle_timeout(emulator: Emulator) -> None:
+    device = emulator.cars["E1"].device
+    device.options = dataclasses.replace(device.options, idle_timeout_s=0.6)
+    async with adapter_at(emulator.port("E1"), keepalive_s=5.0) as adapter:  # 5 s > 0.6 s
+        await until(adapter, connected)
+        healths = []
+        for _ in range(15):  # 1.5 s: never idle-cut nor stale (PINGs every idle_s / 3)
+            await asyncio.sleep(0.1)
+            healths.append(adapter.state.health)
+        assert set(healths) == {AdapterHealth.CONNECTED}
+        assert device.stalest() is None
+
+
+async def test_a_full_device_is_retried_then_joined(emulator: Emulator) -> None:
+    device = emulator.cars["E1"].device
+    device.options = dataclasses.replace(device.options, max_clients=1, idle_timeout_s=60.0)
+    reader, writer = await asyncio.open_connection("127.0.0.1", emulator.port("E1"))
+    await reader.readline()
+    writer.write(b"1 HELLO 1\n")  # a live session holds the only slot
+    async with adapter_at(emulator.port("E1")) as adapter:
+        state = await until(adapter, lambda s: "TOO_MANY_CLIENTS" in (s.last_error or ""))
+        assert state.health is not AdapterHealth.CONNECTED
+        writer.close()  # the slot frees: the adapter's next attempt gets it
+        await until(adapter, connected)
+    await writer.wait_closed()
