@@ -76,8 +76,9 @@ def _cli(*args: str, env: dict[str, str]) -> str:
 
 
 @contextlib.asynccontextmanager
-async def served(database_url: str) -> AsyncIterator[tuple[str, str]]:
-    """The broker serving the example building; yields its URL and an admin token."""
+async def served(database_url: str, log: Path) -> AsyncIterator[tuple[str, str]]:
+    """The broker serving the example building (its log in `log`); yields its URL and an
+    admin token."""
     port = _free_port()
     env = {**os.environ, "BROKER_LEASES__TTL_S": "300", "BROKER_EMULATOR__PEOPLE_RATE": "0"}
     _cli("migrate", "--database-url", database_url, env=env)
@@ -88,7 +89,7 @@ async def served(database_url: str) -> AsyncIterator[tuple[str, str]]:
     process = subprocess.Popen(  # noqa: ASYNC220  (started once, before any load)
         [sys.executable, "-m", "broker.cli", "serve", "--site", str(SITE), "--emulate",
          "--database-url", database_url, "--port", str(port)],
-        env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+        env=env, stdout=subprocess.DEVNULL, stderr=log.open("w"),
     )  # fmt: skip
     url = f"http://127.0.0.1:{port}"
     try:
@@ -103,7 +104,12 @@ async def served(database_url: str) -> AsyncIterator[tuple[str, str]]:
         yield url, token
     finally:
         process.terminate()
-        process.wait(timeout=30)
+        try:
+            process.wait(timeout=30)
+        except subprocess.TimeoutExpired:
+            process.kill()
+            tail = "\n".join(log.read_text().splitlines()[-30:])
+            raise RuntimeError(f"the broker did not stop within 30 s; its log ends:\n{tail}")
 
 
 async def _timed(run: Run, call: Callable[[], Awaitable[httpx.Response]]) -> httpx.Response | None:
@@ -227,7 +233,7 @@ async def main() -> None:
                 url = f"sqlite+aiosqlite:///{folder}/bench.db"
             else:
                 url = await _create_postgres(args.postgres_admin)
-            async with served(url) as (broker, admin):
+            async with served(url, Path(folder) / f"serve-{backend}.log") as (broker, admin):
                 results[backend] = await scenarios(broker, admin)
     backends = list(results)
     header = " | ".join(f"{b} p50 ms | {b} p99 ms | {b} 5xx | {b} statuses" for b in backends)
