@@ -1,6 +1,6 @@
 """Benchmark: sharing a group of cars between robots and people, against the baselines.
 
-Runs `broker.simulation` (simulated time, no I/O: the emulator's car model with its seeded
+Runs `bench.fleet` (simulated time, no I/O: the emulator's car model with its seeded
 people, the broker's dispatcher, robots acting on their instructions). Three ways of taking
 the cars, on the same building, people and robot missions:
 
@@ -22,8 +22,13 @@ from __future__ import annotations
 
 import argparse
 import statistics
+import sys
+from pathlib import Path
 
-from broker.simulation import Result, simulate, tower
+if __package__ in (None, ""):  # run as a script: python bench/dispatch.py
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from bench.fleet import Result, simulate, tower
 
 
 def p95(values: list[float]) -> float:

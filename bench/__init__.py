@@ -1,0 +1,1 @@
+"""Benchmarks (not product code): they print tables; `bench.fleet` is the fleet simulation."""
