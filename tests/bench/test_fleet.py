@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -39,3 +40,34 @@ def test_the_papers_procedure_does_leave_robots_on_wrong_floors() -> None:
     broker = simulate(tower(1, 6), "shared", robots=1, rides=20, people=3.0, seed=2)
     assert broker.wrong_floor == 0
     assert broker.stays > 0  # it did meet intermediate stops, and stayed in
+
+
+@pytest.mark.parametrize("speed_factor", [0.5, 0.75, 1.25, 1.5, 2.0])
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_cars_faster_or_slower_than_the_site_file_leave_no_robot_on_a_wrong_floor(
+    speed_factor, seed
+) -> None:
+    """The broker expects the site file's 1 m/s and 0.8 m/s²; the emulated cars run
+    `speed_factor` times both, and people stop them on the way. No wrong floor, every ride
+    ends: a stop that cannot be verified costs a probe, never a wrong exit."""
+    site = tower(2, 6, robots_per_car=2)
+    result = simulate(
+        site, "shared", robots=3, rides=12, people=3.0, seed=seed, speed_factor=speed_factor
+    )
+    assert result.wrong_floor == 0
+    assert result.failed == 0
+    assert result.stuck == 0
+    assert result.done == 12
+    assert result.stays > 0  # people did stop the cars on the way, or a stop was unverified
+
+
+@pytest.mark.parametrize(("speed_factor", "accel_factor"), [(1.0, 0.5), (1.0, 2.0), (0.6, 1.5)])
+def test_a_car_whose_acceleration_differs_leaves_no_robot_on_a_wrong_floor(
+    speed_factor, accel_factor
+) -> None:
+    site = tower(1, 6)
+    result = simulate(
+        site, "shared", robots=2, rides=10, people=3.0, seed=5, speed_factor=speed_factor,
+        accel_factor=accel_factor,
+    )  # fmt: skip
+    assert (result.wrong_floor, result.failed, result.stuck, result.done) == (0, 0, 0, 10)

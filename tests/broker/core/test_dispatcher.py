@@ -67,6 +67,19 @@ def test_the_papers_ride_step_by_step(paper_site) -> None:
     effects = d.observe(
         ride_id=ride.id, robot_id="rb1", observation=Observation.door_opening, now=25.0 + 9.75
     )
+    # a car never seen before: 2 floors at the site file's speed, or 1 at a slower one
+    assert states(effects) == [RideState.riding]  # stay_in_car, where the paper's robot left
+    for probe in range(3):  # each probe: the target pressed again as the door closes ...
+        t = 40.0 + 10.0 * probe
+        effects = d.observe(
+            ride_id=ride.id, robot_id="rb1", observation=Observation.door_closed, now=t
+        )
+        assert commands(effects) == [PressFloor("E1", "0")]
+        effects = d.observe(  # ... and at the target the door re-opens at once
+            ride_id=ride.id, robot_id="rb1", observation=Observation.door_opening, now=t + 0.5
+        )
+        if d.rides[ride.id].state is not RideState.riding:
+            break
     assert commands(effects) == [HoldDoor("E1")]  # step 12
     assert states(effects) == [RideState.arrived, RideState.alighting]
     effects = d.progress(ride_id=ride.id, robot_id="rb1", progress=Progress.exited, now=45.0)
@@ -316,6 +329,8 @@ def test_fire_mode_at_a_stop_lets_the_riders_out_right_there() -> None:
     d.progress(ride_id=a.id, robot_id="a", progress=Progress.entered, now=5.0)
     d.progress(ride_id=b.id, robot_id="b", progress=Progress.entered, now=6.0)
     d.observe(ride_id=a.id, robot_id="a", observation=Observation.door_closed, now=10.0)
+    # the robots' barometers tell the floor of a car whose speed is not known yet
+    d.observe(ride_id=a.id, robot_id="a", observation=Observation.displacement, value=10.4, now=20)
     d.observe(
         ride_id=a.id, robot_id="a", observation=Observation.door_opening, now=10.0 + 1.5 + 11.75
     )
