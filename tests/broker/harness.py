@@ -1,5 +1,10 @@
 """A real broker for API tests: uvicorn on a free loopback port, a migrated database, and the
-emulated elevators of the site on their own free ports (real TCP all the way)."""
+emulated elevators of the site on their own free ports (real TCP all the way).
+
+`running_broker(speedup=s)` runs the broker on one `Clock(speedup=s)`: the dispatcher's time,
+its leases and door holds (control seconds: a lease of 30 s lasts 30 / s real seconds) all
+advance `s` control seconds per real second, like an emulator started with the same speedup.
+Tests that play the robot use `Broker.clock` to wait and to heartbeat in control time."""
 
 from __future__ import annotations
 
@@ -14,6 +19,7 @@ from fastapi import FastAPI
 
 from broker.app import create_app
 from broker.auth.service import create_credential, create_robot_credential
+from broker.clock import Clock
 from broker.config import DatabaseSettings, LeaseSettings, LiveSettings, Settings
 from broker.db import create_engine, create_sessionmaker, upgrade_database
 from elevator_adapters.base import AdapterOptions
@@ -42,6 +48,7 @@ class Broker:
     app: FastAPI
     database_url: str
     site: Site
+    clock: Clock
 
     def client(self, token: str | None = None) -> httpx.AsyncClient:
         headers = {"Authorization": f"Bearer {token}"} if token else {}
@@ -81,8 +88,12 @@ async def running_broker(
         leases=LeaseSettings(ttl_s=lease_ttl_s),
         live=live or LiveSettings(),
     )
+    clock = Clock(speedup=speedup)
     app = create_app(
-        settings, site, adapter_factory=lambda spec: open_adapter(spec, options=FAST_ADAPTER)
+        settings,
+        site,
+        adapter_factory=lambda spec: open_adapter(spec, options=FAST_ADAPTER),
+        clock=clock.now,  # the engine takes the Clock itself once it is converted to it
     )
     server = uvicorn.Server(
         uvicorn.Config(app, host="127.0.0.1", port=0, log_level="warning", lifespan="on")
@@ -94,7 +105,7 @@ async def running_broker(
         await asyncio.sleep(0.01)
     port = server.servers[0].sockets[0].getsockname()[1]
     try:
-        yield Broker(f"http://127.0.0.1:{port}", app, database_url, site)
+        yield Broker(f"http://127.0.0.1:{port}", app, database_url, site, clock)
     finally:
         server.should_exit = True
         await task
