@@ -2,9 +2,11 @@
 
 Cars move floor to floor with the trapezoidal profile, open their doors at every floor they
 stop at (the broker's car calls and seeded random stops for people), keep them open while held,
-and re-open at once when the current floor is pressed. Robots do what their ride's state tells
-them after a delay and report what they see: the hall robot the door opening, the riding robot
-the door closing and opening. The world checks the ground truth: the floor a robot leaves on.
+and re-open at once when the current floor is pressed. Robots follow their ride with the robot
+agent's procedure (`robot_agent.procedure`): they act a delay after each change of their ride,
+see the door at once when it opens or closes (the hall robot at its floor, the riding robot
+inside) and drive through an open door in no time. The world checks the ground truth: the
+floor a robot leaves on.
 """
 
 from __future__ import annotations
@@ -18,7 +20,8 @@ from dataclasses import dataclass, field
 from broker.core.car import HoldDoor, PressFloor, ReleaseDoor, RideChanged
 from broker.core.dispatcher import Dispatcher, Observation, Progress
 from broker.core.floors import travel_time
-from broker.core.ride import RideState
+from broker.core.ride import Ride, RideState, instruction
+from robot_agent import procedure as proc
 from site_model import Site
 
 
@@ -44,6 +47,7 @@ class SimRobot:
     ride_id: str | None = None
     inside: str | None = None  # car id
     exited_on: list[tuple[str, str]] = field(default_factory=list)  # (ride id, floor)
+    procedure: proc.RideProcedure | None = None
 
 
 class World:
@@ -81,6 +85,7 @@ class World:
             )
         self.robots: dict[str, SimRobot] = {}
         self.rides: dict[str, RideState] = {}
+        self.last: dict[str, Ride] = {}  # every ride as last changed, ended ones too
         self.ride_info: dict[str, tuple[str, str]] = {}  # ride -> (robot, destination)
         self.max_aboard: dict[str, int] = {}
         self.hold_log: list[tuple[str, float, float]] = []
@@ -122,6 +127,7 @@ class World:
                         self._schedule_close(car)
                 case RideChanged(ride):
                     self.rides[ride.id] = ride.state
+                    self.last[ride.id] = ride
                     self.at(self.now + self.robot_delay_s, lambda r=ride.id: self._robot_acts(r))
 
     # ------------------------------------------------------------- robots
@@ -140,6 +146,8 @@ class World:
             now=self.now,
         )
         robot.ride_id = ride.id
+        robot.procedure, _ = proc.RideProcedure.start(at_hall=True)
+        self.last[ride.id] = ride
         self.ride_info[ride.id] = (robot_id, destination)
         self.apply(effects)
         return ride
@@ -155,58 +163,65 @@ class World:
         self.at(self.now, beat)
 
     def _robot_acts(self, ride_id: str) -> None:
-        ride = self.d.rides.get(ride_id)
-        if ride is None:
-            return
-        robot = self.robots[ride.robot_id]
-        car = self.cars.get(ride.elevator_id or "")
-        if ride.state is RideState.car_called and car is not None:
-            here = car.floors[car.index] == robot.floor and not car.moving
-            if here and car.door_open:  # the robot sees the door already open
-                self.apply(
-                    self.d.observe(
-                        ride_id=ride_id,
-                        robot_id=robot.id,
-                        observation=Observation.door_open,
-                        now=self.now,
-                    )
-                )
-        elif ride.state is RideState.boarding and car is not None and car.door_open:
-            robot.inside = car.id
-            self._count_aboard(car.id)
-            self.apply(
-                self.d.progress(
-                    ride_id=ride_id, robot_id=robot.id, progress=Progress.entered, now=self.now
-                )
+        ride = self.last.get(ride_id)
+        if ride is not None and self.robots[ride.robot_id].ride_id == ride_id:
+            self._step_robot(self.robots[ride.robot_id])
+
+    def _step_robot(self, robot: SimRobot) -> None:
+        """Run the robot's procedure on its ride and on what it sees; carry out its reports.
+        A drive through an open door takes no time here: it ends in the same step."""
+        for _ in range(3):
+            ride = self.last.get(robot.ride_id or "")
+            if ride is None or robot.procedure is None:
+                return
+            car = self.cars.get(ride.elevator_id or "")
+            view = proc.RideView(proc.Instruction(instruction(ride).value), ride.state.value)
+            robot.procedure, output = robot.procedure.step(view, self._seen(robot, car))
+            for report in output.reports:
+                self._report(robot, ride, car, report)
+            if not output.actions:
+                return
+
+    def _seen(self, robot: SimRobot, car: SimCar | None) -> proc.Seen:
+        if car is None or robot.procedure is None:
+            return proc.Seen()
+        phase = robot.procedure.phase
+        if phase in (proc.Phase.entering, proc.Phase.inside, proc.Phase.exiting):
+            driving = phase is not proc.Phase.inside
+            return proc.Seen(door_open=car.door_open, arrived=driving and car.door_open)
+        here = car.floors[car.index] == robot.floor and not car.moving
+        return proc.Seen(door_open=here and car.door_open)
+
+    def _report(self, robot: SimRobot, ride: Ride, car: SimCar | None, report) -> None:
+        if isinstance(report, proc.ProgressReport):
+            progress = Progress(report.progress.value)
+            if progress is Progress.entered and car is not None:
+                robot.inside = car.id
+                self._count_aboard(car.id)
+            elif progress is Progress.exited and car is not None:
+                robot.inside = None
+                robot.floor = car.floors[car.index]
+                robot.exited_on.append((ride.id, robot.floor))
+            effects = self.d.progress(
+                ride_id=ride.id, robot_id=robot.id, progress=progress, now=self.now
             )
-        elif ride.state is RideState.alighting and car is not None and car.door_open:
-            robot.inside = None
-            robot.floor = car.floors[car.index]
-            robot.exited_on.append((ride_id, robot.floor))
-            self.apply(
-                self.d.progress(
-                    ride_id=ride_id, robot_id=robot.id, progress=Progress.exited, now=self.now
-                )
-            )
+        else:
+            effects = self.d.observe(
+                ride_id=ride.id, robot_id=robot.id, now=self.now,
+                observation=Observation(report.observation.value), value=report.value,
+            )  # fmt: skip
+        self.apply(effects)
 
     def _count_aboard(self, car_id: str) -> None:
         n = sum(1 for r in self.robots.values() if r.inside == car_id)
         self.max_aboard[car_id] = max(self.max_aboard.get(car_id, 0), n)
 
-    def _tell_robots(self, car: SimCar, observation: Observation) -> None:
-        floor = car.floors[car.index]
+    def _tell_robots(self, car: SimCar) -> None:
+        """The door opened or closed: the robots of this car see it."""
         for robot in list(self.robots.values()):
-            ride = self.d.rides.get(robot.ride_id or "")
-            if ride is None or ride.elevator_id != car.id:
-                continue
-            inside = robot.inside == car.id
-            in_hall = ride.state is RideState.car_called and robot.floor == floor
-            if inside or (in_hall and observation is Observation.door_opening):
-                self.apply(
-                    self.d.observe(
-                        ride_id=ride.id, robot_id=robot.id, observation=observation, now=self.now
-                    )
-                )
+            ride = self.last.get(robot.ride_id or "")
+            if ride is not None and ride.elevator_id == car.id:
+                self._step_robot(robot)
 
     # ------------------------------------------------------------- cars
 
@@ -243,7 +258,7 @@ class World:
 
     def _open(self, car: SimCar) -> None:
         car.door_open = True
-        self._tell_robots(car, Observation.door_opening)
+        self._tell_robots(car)
         self._schedule_close(car)
 
     def _schedule_close(self, car: SimCar) -> None:
@@ -259,5 +274,5 @@ class World:
             self.at(self.now + 1.0, lambda: self._try_close(car, token))
             return
         car.door_open = False
-        self._tell_robots(car, Observation.door_closed)
+        self._tell_robots(car)
         self.at(self.now + 0.5, lambda: self._depart(car))
