@@ -12,10 +12,13 @@ the cars, on the same building, people and robot missions:
   robots wait for a car no other robot uses).
 
     python bench/dispatch.py [--robots 6] [--rides 40] [--people-rate 4] [--seeds 3]
+        [--speed-factors 0.5,2.0]
 
 Prints a table (wrong floor: robots that left on another floor than their destination; stayed
 in: stops a robot was told to stay in the car at; at own floor: those of them at its own
-destination, not yet verified, the price of verification) and, last, a line of key=value pairs.
+destination, not yet verified, the price of verification), then the speed-mismatch scenario
+(`shared` with cars that run each of `--speed-factors` times the speed and acceleration the
+site file tells the broker) and, last, a line of key=value pairs.
 """
 
 from __future__ import annotations
@@ -29,66 +32,35 @@ if __package__ in (None, ""):  # run as a script: python bench/dispatch.py
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from bench.fleet import Result, simulate, tower
+from site_model import Site
 
 
 def p95(values: list[float]) -> float:
     return statistics.quantiles(values, n=20)[-1] if len(values) >= 2 else (values or [0.0])[0]
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--cars", type=int, default=2)
-    parser.add_argument("--floors", type=int, default=8)
-    parser.add_argument("--robots", type=int, default=6)
-    parser.add_argument("--rides", type=int, default=48, help="rides in all, per seed")
-    parser.add_argument("--people-rate", type=float, default=2.0, help="people per car per minute")
-    parser.add_argument("--seeds", type=int, default=3)
-    parser.add_argument(
-        "--barometer-sigma",
-        type=float,
-        default=0.3,
-        help="noise (m) of the robots' vertical displacement in the shared+baro variant",
-    )
-    args = parser.parse_args()
-    site = tower(args.cars, args.floors)
-    variants = {
-        "shared": ("shared", None),
-        "shared+baro": ("shared", args.barometer_sigma),
-        "fcfs_exclusive": ("fcfs_exclusive", None),
-        "paper": ("paper", None),
-    }
-    totals: dict[str, Result] = {}
-    for name, (policy, barometer) in variants.items():
-        total = Result(name, -1)
-        for seed in range(args.seeds):
-            r = simulate(
-                site,
-                policy,
-                robots=args.robots,
-                rides=args.rides,
-                people=args.people_rate,
-                seed=seed,
-                barometer=barometer,
+def run(
+    args: argparse.Namespace,
+    site: Site,
+    name: str,
+    policy: str,
+    *,
+    barometer: float | None = None,
+    speed_factor: float = 1.0,
+) -> Result:
+    """One variant over every seed, summed."""
+    total = Result(name, -1)
+    for seed in range(args.seeds):
+        total.add(
+            simulate(
+                site, policy, robots=args.robots, rides=args.rides, people=args.people_rate,
+                seed=seed, barometer=barometer, speed_factor=speed_factor,
             )
-            total.done += r.done
-            total.failed += r.failed
-            total.wrong_floor += r.wrong_floor
-            total.stays += r.stays
-            total.unverified_at_target += r.unverified_at_target
-            total.waits += r.waits
-            total.journeys += r.journeys
-            total.sim_s += r.sim_s
-        totals[name] = total
-    rides = args.rides * args.seeds
-    print(
-        f"{args.cars} cars, {args.floors} floors, {args.robots} robots, {args.rides} rides x "
-        f"{args.seeds} seeds, people {args.people_rate}/min per car, simulated time\n"
-    )
-    columns = [
-        ("policy", 16), ("rides", 7), ("wrong floor", 13), ("not done", 10), ("stayed in", 11),
-        ("at own floor", 14), ("wait mean s", 13), ("wait p95 s", 12), ("trip mean s", 13),
-        ("trip p95 s", 12), ("rides/h", 9),
-    ]  # fmt: skip
+        )  # fmt: skip
+    return total
+
+
+def table(columns: list[tuple[str, int]], totals: dict[str, Result]) -> None:
     header = "".join(
         f"{name:<{w}}" if i == 0 else f"{name:>{w}}" for i, (name, w) in enumerate(columns)
     )
@@ -114,6 +86,56 @@ def main() -> None:
                 for i, (cell, (_, w)) in enumerate(zip(cells, columns, strict=True))
             )
         )
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--cars", type=int, default=2)
+    parser.add_argument("--floors", type=int, default=8)
+    parser.add_argument("--robots", type=int, default=6)
+    parser.add_argument("--rides", type=int, default=48, help="rides in all, per seed")
+    parser.add_argument("--people-rate", type=float, default=2.0, help="people per car per minute")
+    parser.add_argument("--seeds", type=int, default=3)
+    parser.add_argument(
+        "--barometer-sigma",
+        type=float,
+        default=0.3,
+        help="noise (m) of the robots' vertical displacement in the shared+baro variant",
+    )
+    parser.add_argument(
+        "--speed-factors",
+        default="0.5,2.0",
+        help="comma-separated speed factors of the cars in the speed-mismatch scenario",
+    )
+    args = parser.parse_args()
+    site = tower(args.cars, args.floors)
+    variants = {
+        "shared": ("shared", None),
+        "shared+baro": ("shared", args.barometer_sigma),
+        "fcfs_exclusive": ("fcfs_exclusive", None),
+        "paper": ("paper", None),
+    }
+    totals: dict[str, Result] = {}
+    for name, (policy, barometer) in variants.items():
+        totals[name] = run(args, site, name, policy, barometer=barometer)
+    mismatch = {
+        f"shared @{f}x": run(args, site, f"shared @{f}x", "shared", speed_factor=f)
+        for f in (float(x) for x in args.speed_factors.split(",") if x)
+    }
+    rides = args.rides * args.seeds
+    print(
+        f"{args.cars} cars, {args.floors} floors, {args.robots} robots, {args.rides} rides x "
+        f"{args.seeds} seeds, people {args.people_rate}/min per car, simulated time\n"
+    )
+    columns = [
+        ("policy", 16), ("rides", 7), ("wrong floor", 13), ("not done", 10), ("stayed in", 11),
+        ("at own floor", 14), ("wait mean s", 13), ("wait p95 s", 12), ("trip mean s", 13),
+        ("trip p95 s", 12), ("rides/h", 9),
+    ]  # fmt: skip
+    table(columns, totals)
+    if mismatch:
+        print("\ncars faster or slower than the site file says (the broker is not told):\n")
+        table(columns, mismatch)
     ours, base, paper = totals["shared"], totals["fcfs_exclusive"], totals["paper"]
     trip = {name: statistics.fmean(r.journeys or [0.0]) for name, r in totals.items()}
     speedup = trip["fcfs_exclusive"] / trip["shared"]
@@ -135,6 +157,9 @@ def main() -> None:
         "shared_wait_p95_s": f"{p95(ours.waits):.1f}",
         "fcfs_wait_p95_s": f"{p95(base.waits):.1f}",
         "speedup_vs_fcfs": f"{speedup:.2f}",
+        "mismatch_wrong_floor": sum(r.wrong_floor for r in mismatch.values()),
+        "mismatch_rides": sum(len(r.journeys) for r in mismatch.values()),
+        "mismatch_not_done": sum(r.failed for r in mismatch.values()),
     }
     print(" ".join(f"{k}={v}" for k, v in summary.items()))
 
