@@ -38,6 +38,7 @@ class SimCar:
     held: bool = False
     calls: set[int] = field(default_factory=set)
     close_at: float | None = None
+    close_token: object | None = None  # the latest scheduled closing; older ones are void
 
 
 @dataclass
@@ -264,11 +265,11 @@ class World:
     def _schedule_close(self, car: SimCar) -> None:
         token = object()
         car.close_at = self.now + self.dwell_s
-        car._token = token  # type: ignore[attr-defined]
+        car.close_token = token
         self.at(car.close_at, lambda: self._try_close(car, token))
 
     def _try_close(self, car: SimCar, token: object) -> None:
-        if getattr(car, "_token", None) is not token or not car.door_open:
+        if car.close_token is not token or not car.door_open:
             return
         if car.held:
             self.at(self.now + 1.0, lambda: self._try_close(car, token))
