@@ -108,8 +108,10 @@ async def served(database_url: str, log: Path) -> AsyncIterator[tuple[str, str]]
             process.wait(timeout=30)
         except subprocess.TimeoutExpired:
             process.kill()
-            tail = "\n".join(log.read_text().splitlines()[-30:])
-            raise RuntimeError(f"the broker did not stop within 30 s; its log ends:\n{tail}")
+            tail = "\n".join(log.read_text().splitlines()[-30:])  # noqa: ASYNC240
+            raise RuntimeError(
+                f"the broker did not stop within 30 s; its log ends:\n{tail}"
+            ) from None
 
 
 async def _timed(run: Run, call: Callable[[], Awaitable[httpx.Response]]) -> httpx.Response | None:

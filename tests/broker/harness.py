@@ -1,5 +1,10 @@
 """A real broker for API tests: uvicorn on a free loopback port, a migrated database, and the
-emulated elevators of the site on their own free ports (real TCP all the way)."""
+emulated elevators of the site on their own free ports (real TCP all the way).
+
+`running_broker(speedup=s)` runs the broker on one `Clock(speedup=s)`: the dispatcher's time,
+its leases and door holds (control seconds: a lease of 30 s lasts 30 / s real seconds) all
+advance `s` control seconds per real second, like an emulator started with the same speedup.
+Tests that play the robot use `Broker.clock` to wait and to heartbeat in control time."""
 
 from __future__ import annotations
 
@@ -43,6 +48,7 @@ class Broker:
     app: FastAPI
     database_url: str
     site: Site
+    clock: Clock
 
     def client(self, token: str | None = None) -> httpx.AsyncClient:
         headers = {"Authorization": f"Bearer {token}"} if token else {}
@@ -83,6 +89,7 @@ async def running_broker(
         leases=LeaseSettings(ttl_s=lease_ttl_s),
         live=live or LiveSettings(),
     )
+    clock = clock or Clock(speedup=speedup)
     app = create_app(
         settings,
         site,
@@ -99,7 +106,7 @@ async def running_broker(
         await asyncio.sleep(0.01)
     port = server.servers[0].sockets[0].getsockname()[1]
     try:
-        yield Broker(f"http://127.0.0.1:{port}", app, database_url, site)
+        yield Broker(f"http://127.0.0.1:{port}", app, database_url, site, clock)
     finally:
         server.should_exit = True
         await task
