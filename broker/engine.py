@@ -43,7 +43,7 @@ from broker.core.effects import (
     RideChanged,
 )
 from broker.core.errors import IllegalTransition, RequestConflict, UnknownElevator, UnknownRide
-from broker.core.inputs import DoorState, Health, Observation, Progress
+from broker.core.inputs import Health, Observation, Progress
 from broker.core.planner import Stop
 from broker.core.ride import Ride, RideState
 from broker.elevators.service import load_modes
@@ -374,11 +374,7 @@ class Engine:
             await self._adapter_state(car_id, state)
 
     async def _adapter_state(self, car_id: str, state: DeviceState) -> None:
-        try:
-            door = DoorState(state.door.value)
-        except ValueError:
-            door = DoorState.unknown
-        health, floor = Health(state.health.value), state.floor
+        door, floor, health = state.door, state.floor, Health(state.health.value)
         await self._step(
             lambda now: (
                 None,

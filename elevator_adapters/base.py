@@ -26,22 +26,16 @@ from enum import StrEnum
 from types import TracebackType
 from typing import Self
 
+from site_model import DoorState
+
 __all__ = [
     "AdapterHealth",
     "AdapterOptions",
     "Capabilities",
     "DeviceState",
-    "DoorFeedback",
+    "DoorState",
     "ElevatorAdapter",
 ]
-
-
-class DoorFeedback(StrEnum):
-    CLOSED = "closed"
-    OPENING = "opening"
-    OPEN = "open"
-    CLOSING = "closing"
-    UNKNOWN = "unknown"
 
 
 class AdapterHealth(StrEnum):
@@ -65,13 +59,13 @@ class DeviceState:
     door_held: bool  # the door-open button is held by the device
     pressed_floors: frozenset[str]  # floor buttons lit, if the device knows (feedback only)
     floor: str | None  # only with floor feedback: the floor the car is level with
-    door: DoorFeedback  # unknown without door feedback
+    door: DoorState  # unknown without door feedback
     last_error: str | None
     since: float  # time.monotonic() of the last health change
 
     @classmethod
     def initial(cls, health: AdapterHealth = AdapterHealth.CONNECTING) -> DeviceState:
-        return cls(health, False, frozenset(), None, DoorFeedback.UNKNOWN, None, time.monotonic())
+        return cls(health, False, frozenset(), None, DoorState.unknown, None, time.monotonic())
 
 
 @dataclass(frozen=True)

@@ -25,7 +25,7 @@ from elevator_adapters.base import (
     AdapterOptions,
     Capabilities,
     DeviceState,
-    DoorFeedback,
+    DoorState,
     ElevatorAdapter,
 )
 from elevator_adapters.exceptions import (
@@ -291,7 +291,7 @@ class ProtocolClient(ElevatorAdapter):
             last_error=reason,
             door_held=False,
             floor=None,
-            door=DoorFeedback.UNKNOWN,
+            door=DoorState.unknown,
             pressed_floors=frozenset(),
         )
 

@@ -12,7 +12,7 @@ import random
 from abc import ABC, abstractmethod
 from enum import StrEnum
 
-from elevator_adapters.base import AdapterOptions, Capabilities, DoorFeedback
+from elevator_adapters.base import AdapterOptions, Capabilities, DoorState
 from elevator_adapters.exceptions import ProtocolError
 from elevator_adapters.protocol import Hello
 
@@ -98,6 +98,6 @@ def state_changes(
         changes["pressed_floors"] = frozenset(f for f in fields["lit"].split(",") if f in floors)
     if capabilities.door_feedback and "door" in fields:
         door = fields["door"]
-        known = door in {d.value for d in DoorFeedback}
-        changes["door"] = DoorFeedback(door) if known else DoorFeedback.UNKNOWN
+        known = door in {d.value for d in DoorState}
+        changes["door"] = DoorState(door) if known else DoorState.unknown
     return changes

@@ -19,11 +19,13 @@ from site_model.schema import (
     Timing,
     Waypoint,
 )
+from site_model.vocabulary import DoorState
 
 __all__ = [
     "AdapterSpec",
     "Capacity",
     "CommandError",
+    "DoorState",
     "ElevatorSpec",
     "FloorSpec",
     "MqttAdapterSpec",

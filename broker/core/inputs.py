@@ -4,6 +4,10 @@ from __future__ import annotations
 
 from enum import StrEnum
 
+from site_model import DoorState
+
+__all__ = ["DoorState", "Health", "Observation", "Progress"]
+
 
 class Progress(StrEnum):
     """A robot's report of where it stands on its ride."""
@@ -37,13 +41,3 @@ class Health(StrEnum):
     def usable(self) -> bool:
         """The device takes commands."""
         return self in (Health.connected, Health.degraded)
-
-
-class DoorState(StrEnum):
-    """A car's door: as its adapter reports it (cars with feedback) or as the robots saw it."""
-
-    closed = "closed"
-    opening = "opening"
-    open = "open"
-    closing = "closing"
-    unknown = "unknown"

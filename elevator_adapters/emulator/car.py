@@ -17,6 +17,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from enum import StrEnum
 
+from site_model import DoorState
+
 __all__ = ["Car", "CarEvent", "CarEventKind", "CarParams", "Direction", "DoorState"]
 
 _STEP_S = 0.01  # integration step of the model, simulated seconds
@@ -35,13 +37,6 @@ class Direction(StrEnum):
     @property
     def opposite(self) -> Direction:
         return Direction.DOWN if self is Direction.UP else Direction.UP
-
-
-class DoorState(StrEnum):
-    CLOSED = "closed"
-    OPENING = "opening"
-    OPEN = "open"
-    CLOSING = "closing"
 
 
 @dataclass(frozen=True)
@@ -85,7 +80,7 @@ class Car:
     position_m: float = field(init=False)
     velocity_mps: float = 0.0  # signed, + is up
     direction: Direction | None = None  # committed direction (the lantern), None when idle
-    door: DoorState = DoorState.CLOSED
+    door: DoorState = DoorState.closed
     door_fraction: float = 0.0
     door_held: bool = False  # the door-open button is held (by the button device)
     load: int = 0  # people inside, kept by the people model
@@ -132,7 +127,7 @@ class Car:
     # -- buttons -----------------------------------------------------------------------------
     def press_car_call(self, floor: str) -> None:
         i = self.index(floor)
-        if self._stop == i and self.door is not DoorState.CLOSED:
+        if self._stop == i and self.door is not DoorState.closed:
             self._reopen()  # pressing the floor you are at re-opens the door
         elif self._stop == i and self.direction is None:
             self._reopen()
@@ -150,7 +145,7 @@ class Car:
     def set_door_hold(self, held: bool) -> None:
         if held and not self.door_held and self._stop is not None:
             self._reopen()
-        if not held and self.door_held and self.door is DoorState.OPEN:
+        if not held and self.door_held and self.door is DoorState.open:
             self._dwell_s = self.params.door_dwell_s  # released: its usual dwell, then it closes
         self.door_held = held
 
@@ -159,9 +154,9 @@ class Car:
 
     def extend_dwell(self, seconds: float) -> None:
         """People crossing the door keep it open (the door's light curtain)."""
-        if self.door is DoorState.OPEN:
+        if self.door is DoorState.open:
             self._dwell_s = max(self._dwell_s, seconds)
-        elif self.door is DoorState.CLOSING:
+        elif self.door is DoorState.closing:
             self._reopen()
 
     # -- time --------------------------------------------------------------------------------
@@ -176,7 +171,7 @@ class Car:
         self.t += dt
         if self._stop is None:
             self._travel(dt)
-        elif self.door is not DoorState.CLOSED:
+        elif self.door is not DoorState.closed:
             self._door_step(dt)
         else:
             self._decide_at_rest()
@@ -184,33 +179,33 @@ class Car:
     def _reopen(self) -> None:
         if self._stop is None:
             return
-        if self.door in (DoorState.CLOSED, DoorState.CLOSING):
-            self.door = DoorState.OPENING
-        if self.door is DoorState.OPEN:
+        if self.door in (DoorState.closed, DoorState.closing):
+            self.door = DoorState.opening
+        if self.door is DoorState.open:
             self._dwell_s = max(self._dwell_s, self.params.door_dwell_s)
 
     def _door_step(self, dt: float) -> None:
         p = self.params
         floor = p.floors[self._stop or 0]
-        if self.door is DoorState.OPENING:
+        if self.door is DoorState.opening:
             self.door_fraction = min(1.0, self.door_fraction + dt / p.door_open_s)
             if self.door_fraction >= 1.0:
-                self.door, self._dwell_s = DoorState.OPEN, p.door_dwell_s
+                self.door, self._dwell_s = DoorState.open, p.door_dwell_s
                 self._events.append(
                     CarEvent(CarEventKind.DOOR_OPENED, floor, self.t, self.direction)
                 )
-        elif self.door is DoorState.OPEN:
+        elif self.door is DoorState.open:
             if not self.door_held:
                 self._dwell_s -= dt
                 if self._dwell_s <= 0:
-                    self.door = DoorState.CLOSING
-        elif self.door is DoorState.CLOSING:
+                    self.door = DoorState.closing
+        elif self.door is DoorState.closing:
             if self.door_held:
-                self.door = DoorState.OPENING
+                self.door = DoorState.opening
                 return
             self.door_fraction = max(0.0, self.door_fraction - dt / p.door_close_s)
             if self.door_fraction <= 0.0:
-                self.door = DoorState.CLOSED
+                self.door = DoorState.closed
                 self._events.append(
                     CarEvent(CarEventKind.DOOR_CLOSED, floor, self.t, self.direction)
                 )
@@ -307,4 +302,4 @@ class Car:
             if new_d in (None, hd):
                 self.hall_calls[hd].discard(i)
         self._events.append(CarEvent(CarEventKind.ARRIVED, self.params.floors[i], self.t, new_d))
-        self.door = DoorState.OPENING
+        self.door = DoorState.opening

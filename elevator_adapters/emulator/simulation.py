@@ -99,7 +99,7 @@ class CarSimulation:
         car = self.car
         return (
             car.level_floor == car.params.floors[i]
-            and car.door in (DoorState.OPEN, DoorState.OPENING)
+            and car.door in (DoorState.open, DoorState.opening)
             and car.direction in (None, direction)
         )
 

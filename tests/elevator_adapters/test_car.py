@@ -36,7 +36,7 @@ def stops_of(car: Car, limit_s: float = 300.0) -> list[str]:
     while car.t - start < limit_s:
         car.advance(0.05)
         stops += [e.floor for e in car.drain_events() if e.kind == "arrived"]
-        idle = not car.moving and car.direction is None and car.door is DoorState.CLOSED
+        idle = not car.moving and car.direction is None and car.door is DoorState.closed
         if idle and not (car.car_calls or any(car.hall_calls.values())):
             return stops
     raise AssertionError("car never became idle")
@@ -69,28 +69,28 @@ def test_short_hop_never_reaches_full_speed() -> None:
 def test_door_cycle_opening_dwell_closing() -> None:
     car = Car(PARAMS)
     car.press_car_call("0")  # the floor it is at: the door opens
-    assert car.door is DoorState.OPENING
-    opened = run_until(car, lambda c: c.door is DoorState.OPEN, step=0.01)
+    assert car.door is DoorState.opening
+    opened = run_until(car, lambda c: c.door is DoorState.open, step=0.01)
     assert abs(opened - 2.5) < 0.05 and car.door_fraction == 1.0
-    closing = run_until(car, lambda c: c.door is DoorState.CLOSING, step=0.01)
+    closing = run_until(car, lambda c: c.door is DoorState.closing, step=0.01)
     assert abs(closing - 4.0) < 0.05
-    closed = run_until(car, lambda c: c.door is DoorState.CLOSED, step=0.01)
+    closed = run_until(car, lambda c: c.door is DoorState.closed, step=0.01)
     assert abs(closed - 3.0) < 0.05 and car.door_fraction == 0.0
 
 
 def test_held_door_stays_open_and_reopens_while_closing() -> None:
     car = Car(PARAMS)
     car.press_car_call("0")
-    run_until(car, lambda c: c.door is DoorState.CLOSING)
+    run_until(car, lambda c: c.door is DoorState.closing)
     run_until(car, lambda c: c.door_fraction < 0.5)
     car.set_door_hold(True)
-    run_until(car, lambda c: c.door is DoorState.OPEN)
+    run_until(car, lambda c: c.door is DoorState.open)
     car.press_car_call("3")
     car.advance(60.0)
-    assert car.door is DoorState.OPEN and not car.moving  # held: it does not leave
+    assert car.door is DoorState.open and not car.moving  # held: it does not leave
     car.set_door_hold(False)
     # released: the door closes after its usual dwell (the protocol's section 8), no sooner
-    closing_after = run_until(car, lambda c: c.door is DoorState.CLOSING)
+    closing_after = run_until(car, lambda c: c.door is DoorState.closing)
     assert abs(closing_after - PARAMS.door_dwell_s) <= 0.1
     run_until(car, lambda c: c.level_floor == "3")
 
@@ -98,7 +98,7 @@ def test_held_door_stays_open_and_reopens_while_closing() -> None:
 def test_hold_while_closed_at_rest_opens_the_door() -> None:
     car = Car(PARAMS)
     car.set_door_hold(True)
-    run_until(car, lambda c: c.door is DoorState.OPEN)
+    run_until(car, lambda c: c.door is DoorState.open)
 
 
 def test_collective_control_stops_for_calls_in_its_direction_only() -> None:
@@ -134,7 +134,7 @@ def test_full_car_bypasses_hall_calls_but_not_car_calls() -> None:
 def test_hall_call_at_its_floor_opens_the_door_without_moving() -> None:
     car = Car(PARAMS)
     car.press_hall_call("0", Direction.UP)
-    assert car.door is DoorState.OPENING and car.direction is Direction.UP
+    assert car.door is DoorState.opening and car.direction is Direction.UP
     assert stops_of(car) == []
 
 

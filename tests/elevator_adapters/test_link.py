@@ -6,7 +6,7 @@ import random
 
 import pytest
 
-from elevator_adapters.base import AdapterOptions, Capabilities, DoorFeedback
+from elevator_adapters.base import AdapterOptions, Capabilities, DoorState
 from elevator_adapters.exceptions import ProtocolError
 from elevator_adapters.link import (
     backoff_delay,
@@ -49,7 +49,7 @@ def test_state_from_fields_with_and_without_feedback() -> None:
     assert state_changes(fields, WITH_FEEDBACK, FLOORS) == {
         "door_held": True,
         "floor": "0",
-        "door": DoorFeedback.OPENING,
+        "door": DoorState.opening,
         "pressed_floors": frozenset({"1", "-1"}),  # 7 is not served: ignored
     }
     assert state_changes(fields, WITHOUT, FLOORS) == {"door_held": True}
@@ -59,6 +59,6 @@ def test_unknown_values_read_as_unknown() -> None:
     fields = {"floor": "-", "door": "ajar", "lit": "-"}
     assert state_changes(fields, WITH_FEEDBACK, FLOORS) == {
         "floor": None,
-        "door": DoorFeedback.UNKNOWN,
+        "door": DoorState.unknown,
         "pressed_floors": frozenset(),
     }

@@ -13,7 +13,7 @@ from elevator_adapters.base import (
     AdapterHealth,
     AdapterOptions,
     DeviceState,
-    DoorFeedback,
+    DoorState,
     ElevatorAdapter,
 )
 from elevator_adapters.emulator.runner import Emulator
@@ -74,7 +74,7 @@ async def test_commands_reach_the_device(emulator: Emulator, adapter: TcpAdapter
     await adapter.alarm()
     assert [line for _, line in device.commands] == ["FLOOR 2", "KEEPOPEN", "CLOSE", "ALARM"]
     assert adapter.capabilities.max_hold_s == 2.0  # learnt from the device's HELLO
-    assert adapter.state.door is DoorFeedback.UNKNOWN and adapter.state.floor is None
+    assert adapter.state.door is DoorState.unknown and adapter.state.floor is None
 
 
 async def test_invalid_floor_is_refused_before_sending(
@@ -208,11 +208,11 @@ async def test_feedback_device_reports_floor_and_door(site: Site) -> None:
     ):
         state = await until(adapter, connected)
         assert adapter.capabilities.floor_feedback and adapter.capabilities.door_feedback
-        assert state.floor == "0" and state.door is DoorFeedback.CLOSED
+        assert state.floor == "0" and state.door is DoorState.closed
         await adapter.press_floor("2")
         moving = await until(adapter, lambda s: s.floor is None)
         assert moving.pressed_floors == {"2"}
-        await until(adapter, lambda s: s.floor == "2" and s.door is DoorFeedback.OPEN)
+        await until(adapter, lambda s: s.floor == "2" and s.door is DoorState.open)
 
 
 def test_open_adapter_builds_what_the_site_names(site: Site) -> None:
