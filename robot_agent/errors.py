@@ -10,6 +10,8 @@ Every error raised on purpose by this package derives from `RobotAgentError`::
     │                      an elevator's waypoints cannot define its door and car
     └── LogFormatError     a CARMEN laser log cannot be parsed
 
+    LogWarning (a UserWarning)  a laser log was read, but not all of it or not as it says
+
 A scan that is well formed but useless (empty, all NaN, all at maximum range) is not an error:
 `robot_agent.icp.localise` returns a lost result with its reason instead.
 """
@@ -20,6 +22,7 @@ __all__ = [
     "ElevatorGeometryError",
     "GeometryError",
     "LogFormatError",
+    "LogWarning",
     "MapFormatError",
     "RobotAgentError",
     "ScanError",
@@ -48,3 +51,8 @@ class ElevatorGeometryError(RobotAgentError, ValueError):
 
 class LogFormatError(RobotAgentError, ValueError):
     """A CARMEN log line cannot be parsed; the message names the line."""
+
+
+class LogWarning(UserWarning):
+    """A laser log was read with a guess or a loss: a cut last line skipped, a no-return value
+    inferred from the readings."""

@@ -126,7 +126,14 @@ def build_nearest_grid(
     extent = points.max(axis=0) + margin_m - origin
     nx, ny = (np.ceil(extent / cell_m).astype(int) + 1).tolist()
     if nx * ny > MAX_CELLS:
-        raise ValueError(f"a {nx}x{ny} grid is too large: use a coarser cell than {cell_m} m")
+        low, high = np.percentile(points, [0.5, 99.5], axis=0)
+        core = high - low
+        raise ValueError(
+            f"a {nx}x{ny} grid is too large: the map spans {extent[0] - 2 * margin_m:.0f} x "
+            f"{extent[1] - 2 * margin_m:.0f} m, 99 % of its points {core[0]:.0f} x "
+            f"{core[1]:.0f} m (far points: a laser's no-return value read as a range?); "
+            f"else use a coarser cell than {cell_m} m"
+        )
     tree = cKDTree(points)
     centres_y = origin[1] + (np.arange(ny) + 0.5) * cell_m
     nearest = np.empty(nx * ny, dtype=np.int32)

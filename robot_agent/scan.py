@@ -16,7 +16,15 @@ from numpy.typing import NDArray
 
 from robot_agent.errors import ScanError
 
-__all__ = ["UTM_30LX", "LaserSpec", "points_in_sensor", "validate_ranges"]
+__all__ = [
+    "KNOWN_LASERS",
+    "SICK_LMS200",
+    "SICK_LMS291",
+    "UTM_30LX",
+    "LaserSpec",
+    "points_in_sensor",
+    "validate_ranges",
+]
 
 FloatArray = NDArray[np.float64]
 
@@ -57,6 +65,30 @@ UTM_30LX = LaserSpec(
     noise_knee_m=10.0,
     dropout_probability=0.01,
 )
+
+# SICK LMS 200 and LMS 291 (the lasers of most CARMEN/Radish logs): 180 degrees from -90
+# (right of the robot), counter-clockwise, at 1 degree (181 beams), 0.5 (361) or 0.25 degrees
+# (100 degrees only; not modelled); 80 m range in cm mode, systematic error +-35 mm (we read
+# it as two standard deviations), no dropout modelled. The LMS 291 is the outdoor (fog-proof)
+# variant with the same geometry. CARMEN logs record 180 or 181 beams at 1 degree, 360 or 361
+# at 0.5 (`robot_agent.radish`).
+SICK_LMS200 = LaserSpec(
+    beams=361,
+    angle_min=np.deg2rad(-90.0),
+    angle_increment=np.deg2rad(0.5),
+    range_min=0.01,
+    range_max=80.0,
+    sigma_near_m=0.0175,
+    sigma_far_m=0.0175,
+)
+SICK_LMS291 = SICK_LMS200
+
+# every known sensor, by the name a command line or a log parameter may give
+KNOWN_LASERS: dict[str, LaserSpec] = {
+    "utm-30lx": UTM_30LX,
+    "lms200": SICK_LMS200,
+    "lms291": SICK_LMS291,
+}
 
 
 def validate_ranges(ranges: object, spec: LaserSpec) -> FloatArray:
