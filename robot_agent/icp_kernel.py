@@ -10,9 +10,9 @@ pair to the five sums from which the closed-form (2D Kabsch) step follows. Only 
 the points is compiled; the ICP itself stays in Python, in `robot_agent.icp.localise`.
 
 numba compiles these functions at their first call in a process (about a second) and caches
-the machine code (``cache=True``) in ``__pycache__`` beside this file, or, where that is not
-writable, in the user's cache directory (numba's fallback; ``NUMBA_CACHE_DIR`` overrides
-both): later processes load it in a fraction of a second. Nothing is compiled at import.
+the machine code (``cache=True``) in the user's cache folder (`robot_agent.numba_cache`;
+``NUMBA_CACHE_DIR`` overrides it), never in the checkout: later processes load it in a
+fraction of a second. Nothing is compiled at import.
 """
 
 from __future__ import annotations
@@ -25,9 +25,11 @@ from numba import njit
 from numpy.typing import NDArray
 
 from robot_agent.nearest import NearestPointGrid
+from robot_agent.numba_cache import cache_kernels
 
 __all__ = ["NO_MATCH", "InlierSums", "active_statistics", "match_and_sum"]
 
+cache_kernels()  # before the @njit(cache=True) below: they cache in the user's folder
 NO_MATCH = -1  # the index of a scan point with no map point within the gate (w_ij = 0)
 
 
