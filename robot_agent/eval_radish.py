@@ -5,10 +5,9 @@ which are not in the map, are localised by ICP from their corrected poses pertur
 noise, and the result is compared with the corrected pose. The corrected poses are a SLAM
 result, not survey ground truth: the "error" is the disagreement with that SLAM solution.
 
-The free-space (see-through) check of the ICP is off here: it assumes a map of static
-structure, as the paper's map of the empty building, and this map is raw scans of a lab with
-people, doors and chairs that moved; at the corrected poses 16% of the beams (median) cross
-map points, which that check would call a wrong pose.
+The localiser runs as the robot runs it: its default configuration (`IcpConfig()`, every
+check on, the see-through check on the map's free-space grid built from the even scans' rays)
+on the default nearest-point grid; `RadishEvaluation.checks` says which checks were on.
 """
 
 from __future__ import annotations
@@ -21,7 +20,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from robot_agent.icp import IcpConfig, localise
+from robot_agent.icp import IcpConfig, describe_checks, localise
 from robot_agent.nearest import build_nearest_grid
 from robot_agent.pointmap import PointMap, build_map
 from robot_agent.radish import read_carmen_log
@@ -48,6 +47,8 @@ class RadishEvaluation:
     iterations: NDArray[np.int64]
     seconds: FloatArray
     perturbation: tuple[float, float]  # (m, rad), standard deviations of the initial guess
+    checks: tuple[str, ...] = ()  # the localiser's checks, in words (`describe_checks`)
+    beams: int = 0  # of the log's laser
 
 
 def run_radish_evaluation(
@@ -58,8 +59,8 @@ def run_radish_evaluation(
     perturbation_m: float = 0.1,
     perturbation_rad: float = np.deg2rad(2.0),
     map_resolution_m: float = 0.05,
-    cell_m: float = 0.02,
-    config: IcpConfig = IcpConfig(max_see_through=None),  # noqa: B008 (frozen)
+    cell_m: float = 0.01,
+    config: IcpConfig = IcpConfig(),  # noqa: B008 (frozen)
 ) -> RadishEvaluation:
     """Localise up to `scans` odd-numbered scans (evenly spread; all when None)."""
     log = read_carmen_log(log_path)
@@ -102,6 +103,8 @@ def run_radish_evaluation(
         iterations=np.array(iterations),
         seconds=np.array(seconds),
         perturbation=(perturbation_m, perturbation_rad),
+        checks=tuple(describe_checks(grid, config)),
+        beams=log.spec.beams,
     )
 
 

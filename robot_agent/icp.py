@@ -35,7 +35,7 @@ from robot_agent.icp_kernel import NO_MATCH, InlierSums, active_statistics, matc
 from robot_agent.nearest import NearestPointGrid
 from robot_agent.se2 import transform_points, wrap_angle
 
-__all__ = ["IcpConfig", "IcpResult", "LostReason", "localise"]
+__all__ = ["IcpConfig", "IcpResult", "LostReason", "describe_checks", "localise"]
 
 FloatArray = NDArray[np.float64]
 
@@ -67,8 +67,12 @@ class IcpConfig:
     min_weak_fraction: float = 0.05  # ... and as a fraction of the active points
     max_extrapolation: float = 10.0  # cap of an accelerated step, in last steps
     # at most this fraction of the checked beams may cross a mapped wall (robot_agent.
-    # consistency); None skips the check
-    max_see_through: float | None = 0.1
+    # consistency): an occupied cell of the map's free-space grid (measured on the Intel log:
+    # 98 % of the scans at their ICP pose under 0.06, a pose 3 m off along a corridor 0.076),
+    # or, for a map of points only, a map point (then at most `max_see_through_points`);
+    # None skips the check
+    max_see_through: float | None = 0.06
+    max_see_through_points: float = 0.1
 
 
 @dataclass(frozen=True)
@@ -175,9 +179,30 @@ def localise(
     )
     if result.ok and config.max_see_through is not None:
         see_through = see_through_fraction(grid, scan, rot, trans)
-        if see_through > config.max_see_through:
+        limit = config.max_see_through if grid.free_space else config.max_see_through_points
+        if see_through > limit:
             return replace(result, lost_reason=LostReason.SEES_THROUGH_WALLS)
     return result
+
+
+def describe_checks(grid: NearestPointGrid, config: IcpConfig = IcpConfig()) -> list[str]:
+    """The checks `localise` applies with `config` on `grid`'s map, in words, for reports."""
+    c = config
+    see_through = "off"
+    if c.max_see_through is not None and grid.free_space is not None:
+        see_through = f"on, free-space grid, <= {c.max_see_through:.0%} of beams through walls"
+    elif c.max_see_through is not None:
+        see_through = f"on, map points only (no free-space grid), <= {c.max_see_through_points:.0%}"
+    return [
+        f"matches: >= {c.min_active_points} and >= {c.min_active_fraction:.0%} of the points",
+        f"jump from the guess: <= {c.max_jump_m} m and {c.max_jump_rad} rad",
+        f"convergence: < {c.tolerance_m} m and {c.tolerance_rad} rad within "
+        f"{c.max_iterations} iterations (gate {c.max_correspondence_m} then "
+        f"{c.final_correspondence_m} m)",
+        f"degeneracy: weak constraint >= {c.min_weak_constraint} and "
+        f">= {c.min_weak_fraction:.0%} of the matches",
+        f"see-through: {see_through}",
+    ]
 
 
 def _kabsch_step(sums: InlierSums) -> tuple[complex, complex]:

@@ -13,7 +13,8 @@ cell of a distance transform both shift the ICP optimum by 3-5 cm along a corrid
 only a few points constrain the pose, because their errors do not average out.
 
 The grid also holds each map point's unit normal (principal axis of its neighbourhood), used
-by the ICP to detect degenerate geometry (a corridor constrains nothing along itself).
+by the ICP to detect degenerate geometry (a corridor constrains nothing along itself), and the
+map's free-space grid (`robot_agent.freespace`) for the see-through check.
 """
 
 from __future__ import annotations
@@ -24,6 +25,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 
+from robot_agent.freespace import FreeSpaceGrid
 from robot_agent.pointmap import PointMap
 
 __all__ = ["NearestPointGrid", "build_nearest_grid", "map_normals"]
@@ -42,7 +44,7 @@ class NearestPointGrid:
     ``points_c``: map points ``(K + 1,)`` as complex ``x + iy``, the last one the sentinel far
     away; ``normals``: ``(K + 1, 2)`` unit; ``nearest``: int32 ``(nx * ny,)`` index into them;
     ``origin``: ``(2,)`` corner of cell ``(0, 0)``; ``cell_m``: side of a cell; ``shape``:
-    ``(nx, ny)``.
+    ``(nx, ny)``; ``free_space``: the map's free-space grid, when it has one.
     """
 
     points_c: NDArray[np.complex128]
@@ -51,6 +53,7 @@ class NearestPointGrid:
     origin: FloatArray
     cell_m: float
     shape: tuple[int, int]
+    free_space: FreeSpaceGrid | None = None
     origin_c: complex = field(init=False)
     neighbours: NDArray[np.intp] = field(init=False)  # flat offsets of a 2 x 2 block, (4,)
     corner_offset: complex = field(init=False)  # from x/cell to the 2 x 2 block's corner
@@ -152,4 +155,5 @@ def build_nearest_grid(
         origin=origin,
         cell_m=float(cell_m),
         shape=(nx, ny),
+        free_space=point_map.free_space,
     )

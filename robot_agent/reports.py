@@ -224,8 +224,11 @@ def write_radish_report(e: RadishEvaluation, out: Path, log_name: str) -> list[P
         f"{s['scans']:.0f} odd-numbered scans (not in the map), from the corrected pose "
         f"perturbed by N(0, {e.perturbation[0]} m) per axis and N(0, "
         f"{np.rad2deg(e.perturbation[1]):.1f} deg). The reference is the SLAM-corrected pose, "
-        "not survey ground truth: these are disagreements with that solution. The ICP's "
-        "see-through check is off (the map is raw scans of a lab where things moved).",
+        "not survey ground truth: these are disagreements with that solution.",
+        "",
+        "The localiser's checks:",
+        "",
+        *(f"- {check}" for check in e.checks),
         "",
         f"Outcomes: {reasons}.",
         "",
@@ -240,7 +243,8 @@ def write_radish_report(e: RadishEvaluation, out: Path, log_name: str) -> list[P
                     f"| {name.split('_')[0]} ({unit}), {label} scans | {s[key + '_median']:.2f} "
                     f"| {s[key + '_p90']:.2f} | {s[key + '_max']:.2f} |"
                 )
-    lines += ["", f"Median time per scan (180 beams): {s['median_ms']:.2f} ms.", ""]
+    beams = e.beams
+    lines += ["", f"Median time per scan ({beams} beams): {s['median_ms']:.2f} ms.", ""]
     files.append(_write(out / "radish-evaluation.md", "\n".join(lines)))
     return files
 

@@ -127,3 +127,69 @@ def test_grid_agrees_with_an_exact_search() -> None:
     assert np.all(distance <= exact_distance + 0.03)
     _, far = grid.query(np.array([[500.0, 500.0], [-3.0, 5.0]]))
     assert np.all(far > 0.5)  # off the grid or beyond the margin: never a match
+
+
+def _scanned_map() -> PointMap:
+    wall = np.column_stack((np.linspace(0.01, 4.99, 200), np.full(200, 2.01)))
+    poses = np.array([[0.0, 0.0, 0.3], [1.0, 0.5, 0.3], [2.0, -0.5, -0.4]])
+    scans = [transform_points(invert(p), wall) for p in poses]
+    return build_map(scans, poses, resolution_m=0.05, source="three scans")
+
+
+def test_version_2_round_trip_keeps_the_free_space(tmp_path: Path) -> None:
+    built = _scanned_map()
+    assert built.free_space is not None and built.free_space.occupied.any()
+    save_map(tmp_path / "floor.npz", built)
+    with np.load(tmp_path / "floor.npz") as archive:
+        meta = json.loads(str(archive["meta"]))
+        assert set(archive.files) == {"points", "meta", "hits", "misses"}
+    assert meta["version"] == 2
+    loaded = load_map(tmp_path / "floor.npz")
+    assert loaded.free_space is not None
+    np.testing.assert_array_equal(loaded.free_space.hits, built.free_space.hits)
+    np.testing.assert_array_equal(loaded.free_space.misses, built.free_space.misses)
+    np.testing.assert_array_equal(loaded.free_space.occupied, built.free_space.occupied)
+    np.testing.assert_allclose(loaded.free_space.origin, built.free_space.origin)
+    assert build_nearest_grid(loaded).free_space is loaded.free_space
+    points_only = PointMap(built.points_in_map)
+    save_map(tmp_path / "points.npz", points_only)
+    assert load_map(tmp_path / "points.npz").free_space is None
+
+
+def test_version_1_files_still_load(tmp_path: Path) -> None:
+    path = _write(tmp_path / "old.npz", points=np.ones((3, 2)), meta=np.array(json.dumps(META)))
+    loaded = load_map(path)
+    assert loaded.free_space is None and len(loaded) == 3
+
+
+@pytest.mark.parametrize(
+    ("change", "message"),
+    [
+        ({"free_space": {"origin": [0, 0]}}, "'origin', 'cell_m'"),
+        ({"free_space": {"origin": [0, "a"], "cell_m": 0.05}}, "origin"),
+        ({"free_space": {"origin": [0, 0], "cell_m": -1}}, "cell_m"),
+        ({"free_space": None}, "without 'meta.free_space'"),
+    ],
+)
+def test_malformed_free_space(tmp_path: Path, change: dict, message: str) -> None:
+    counts = np.zeros((4, 5), dtype=np.uint16)
+    meta = {**META, "version": 2, **change}
+    path = _write(
+        tmp_path / "bad.npz",
+        points=np.ones((3, 2)),
+        meta=np.array(json.dumps(meta)),
+        hits=counts,
+        misses=counts,
+    )
+    with pytest.raises(MapFormatError, match=message):
+        load_map(path)
+    meta = {**META, "version": 2, "free_space": {"origin": [0, 0], "cell_m": 0.05}}
+    bad_counts = _write(
+        tmp_path / "counts.npz",
+        points=np.ones((3, 2)),
+        meta=np.array(json.dumps(meta)),
+        hits=counts,
+        misses=counts.astype(np.int32),
+    )
+    with pytest.raises(MapFormatError, match="uint16"):
+        load_map(bad_counts)

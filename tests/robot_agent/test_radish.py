@@ -32,9 +32,13 @@ def test_reads_the_intel_log() -> None:
 
 @needs_log
 def test_localises_real_scans_against_a_map_of_the_corrected_poses() -> None:
-    """100 odd scans (not in the map) from guesses 10 cm / 2 deg off: the median disagreement
-    with the SLAM pose is under 30 mm and 0.5 deg, and 90 % of the scans are trusted."""
+    """100 odd scans (not in the map) from guesses 10 cm / 2 deg off, as the robot runs it
+    (every check on): the median disagreement with the SLAM pose is under 30 mm and 0.5 deg,
+    90 % of the scans are trusted, and the see-through check, on the map's free-space grid,
+    refuses at most 2 of them."""
     evaluation = run_radish_evaluation(INTEL_LOG, scans=100, seed=1)
+    assert any("see-through: on, free-space grid" in c for c in evaluation.checks)
+    assert evaluation.reasons["sees_through_walls"] <= 2
     ok = evaluation.ok
     assert ok.mean() >= 0.9
     assert np.median(evaluation.position_error_m[ok]) < 0.03
