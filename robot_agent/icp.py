@@ -31,11 +31,17 @@ from numpy.typing import NDArray
 from robot_agent.consistency import see_through_fraction
 from robot_agent.elevator_geometry import Rectangles
 from robot_agent.errors import ScanError
-from robot_agent.icp_kernel import NO_MATCH, InlierSums, active_statistics, match_and_sum
+from robot_agent.icp_kernel import (
+    NO_MATCH,
+    InlierSums,
+    active_statistics,
+    match_and_solve_pl,
+    match_and_sum,
+)
 from robot_agent.nearest import NearestPointGrid
 from robot_agent.se2 import transform_points, wrap_angle
 
-__all__ = ["IcpConfig", "IcpResult", "LostReason", "describe_checks", "localise"]
+__all__ = ["IcpConfig", "IcpMethod", "IcpResult", "LostReason", "describe_checks", "localise"]
 
 FloatArray = NDArray[np.float64]
 
@@ -49,8 +55,19 @@ class LostReason(StrEnum):
     SEES_THROUGH_WALLS = "sees_through_walls"  # beams cross mapped walls: a wrong fit
 
 
+class IcpMethod(StrEnum):
+    """The error ICP minimises: distances to the map points (equation (3)), or to the lines
+    through them along the map's normals (Censi's PL-ICP, as in csm)."""
+
+    POINT_TO_POINT = "point_to_point"
+    POINT_TO_LINE = "point_to_line"
+
+
 @dataclass(frozen=True)
 class IcpConfig:
+    method: IcpMethod = IcpMethod.POINT_TO_LINE
+    line_damping: float = 1e-6  # point-to-line: of the normal equations' trace
+    robust_m: float = 0.0  # point-to-line: Cauchy scale of the line distances (0: none)
     # the gate: a farther pair is an outlier (w_ij = 0); wide to capture, then tight to refine,
     # so that a door in motion near its jambs does not pull the pose (paper Figures 8-11)
     max_correspondence_m: float = 0.3
@@ -134,22 +151,49 @@ def localise(
     trans = complex(guess[0], guess[1])  # t
     gate = config.max_correspondence_m
     previous: tuple[complex, float] | None = None  # last parameter change, for extrapolation
+    last: tuple[complex, float] | None = None  # last parameter change, to detect a cycle
     converged = False
     iteration = 0
     # per scan point: its map point r_i (NO_MATCH when w_ij = 0) and the distance to it
     index = np.full(scan.shape[0], NO_MATCH, dtype=np.intp)
     distance = np.full(scan.shape[0], np.inf)
     for iteration in range(1, config.max_iterations + 1):  # noqa: B007 (reported below)
-        # r_i closest to R d_j + t, within the gate (w_ij = 1), and the sums over those pairs
-        sums = match_and_sum(grid, scan, rot, trans, gate, index, distance)
-        if sums.n < 3:
-            break
-        # (R', t') = argmin sum w_ij |r_i - (R' (R d_j + t) + t')|^2, in closed form (2D Kabsch)
-        step_rot, step_trans = _kabsch_step(sums)
+        if config.method is IcpMethod.POINT_TO_LINE:
+            # r_i closest to R d_j + t within the gate, and the Gauss-Newton step of
+            # sum w_ij (n_i . (r_i - (R' (R d_j + t) + t')))^2 about t (PL-ICP)
+            pairs, turn, shift = match_and_solve_pl(
+                grid,
+                scan,
+                rot,
+                trans,
+                gate,
+                index,
+                distance,
+                config.line_damping,
+                config.robust_m,
+            )
+            if pairs < 3:
+                break
+            step_rot = cmath.exp(1j * turn)
+            step_trans = trans + shift - step_rot * trans  # R' t + t' = t + dt
+        else:
+            # r_i closest to R d_j + t, within the gate (w_ij = 1), and the sums over the pairs
+            sums = match_and_sum(grid, scan, rot, trans, gate, index, distance)
+            if sums.n < 3:
+                break
+            # (R', t') = argmin sum w_ij |r_i - (R' (R d_j + t) + t')|^2, closed form (Kabsch)
+            step_rot, step_trans = _kabsch_step(sums)
         rot, new_trans = step_rot * rot, step_rot * trans + step_trans
         change = (new_trans - trans, cmath.phase(step_rot))
         trans = new_trans
-        if abs(change[0]) < config.tolerance_m and abs(change[1]) < config.tolerance_rad:
+        # a step that undoes the last one: a 2-cycle between two sets of pairs (a point
+        # flipping between two lines, PL-ICP's usual end); stop midway
+        cycle = last is not None and _small(change[0] + last[0], change[1] + last[1], config)
+        last = change
+        if cycle:
+            trans -= change[0] / 2
+            rot *= cmath.exp(-0.5j * change[1])
+        if cycle or _small(change[0], change[1], config):
             if gate <= config.final_correspondence_m:
                 converged = True
                 break
@@ -203,6 +247,10 @@ def describe_checks(grid: NearestPointGrid, config: IcpConfig = IcpConfig()) -> 
         f">= {c.min_weak_fraction:.0%} of the matches",
         f"see-through: {see_through}",
     ]
+
+
+def _small(shift: complex, turn: float, config: IcpConfig) -> bool:
+    return abs(shift) < config.tolerance_m and abs(turn) < config.tolerance_rad
 
 
 def _kabsch_step(sums: InlierSums) -> tuple[complex, complex]:

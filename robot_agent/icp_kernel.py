@@ -27,7 +27,7 @@ from numpy.typing import NDArray
 from robot_agent.nearest import NearestPointGrid
 from robot_agent.numba_cache import cache_kernels
 
-__all__ = ["NO_MATCH", "InlierSums", "active_statistics", "match_and_sum"]
+__all__ = ["NO_MATCH", "InlierSums", "active_statistics", "match_and_solve_pl", "match_and_sum"]
 
 cache_kernels()  # before the @njit(cache=True) below: they cache in the user's folder
 NO_MATCH = -1  # the index of a scan point with no map point within the gate (w_ij = 0)
@@ -75,6 +75,46 @@ def match_and_sum(
             index_out,
             distance_out,
         )
+    )
+
+
+def match_and_solve_pl(
+    grid: NearestPointGrid,
+    scan: NDArray[np.complex128],
+    rot: complex,
+    trans: complex,
+    gate: float,
+    index_out: NDArray[np.intp],
+    distance_out: NDArray[np.float64],
+    damping: float,
+    robust_m: float = 0.0,
+) -> tuple[int, float, complex]:
+    """Point-to-line (Censi's PL-ICP, with the map's normals ``n_i`` as in csm): match as
+    `match_and_sum` does, and solve the linearised step about the sensor position ``t``::
+
+        (dtheta, dt) = argmin sum_j w_ij (n_i . (r_i - p_j - dtheta J (p_j - t) - dt))^2
+
+    (``J`` the 90 degree rotation), the 3 x 3 normal equations damped by `damping` times their
+    trace (a direction no line constrains, as along a corridor, then does not move). Returns
+    the number of pairs, ``dtheta`` and ``dt`` (complex); the step is ``p -> t + dt +
+    e^{i dtheta} (p - t)``.
+    """
+    return _match_and_solve_pl(
+        scan,
+        rot,
+        trans,
+        gate,
+        grid.points_c,
+        grid.normals,
+        grid.nearest,
+        grid.shape[0],
+        grid.shape[1],
+        1.0 / grid.cell_m,
+        grid.corner_offset,
+        index_out,
+        distance_out,
+        damping,
+        robust_m,
     )
 
 
@@ -126,6 +166,78 @@ def _match_and_sum(
         else:
             index_out[j] = NO_MATCH
     return n, p_sum, r_sum, pp, pr
+
+
+@njit(cache=True, nogil=True)
+def _match_and_solve_pl(
+    scan, rot, trans, gate, points_c, normals, nearest, nx, ny, inv_cell, corner_offset,
+    index_out, out_d, damping, robust_m,
+):  # fmt: skip  # pragma: no cover (compiled; tested against point-to-point on the same scans)
+    if nearest.itemsize != 4:
+        raise TypeError("the grid's nearest-point indices must be int32")
+    nearest_u, row, one = nearest.view(np.uint32), np.uint64(ny), np.uint64(1)
+    n = 0
+    h00 = h01 = h02 = h11 = h12 = h22 = g0 = g1 = g2 = 0.0
+    for j in range(scan.shape[0]):
+        p = rot * scan[j] + trans  # R d_j + t
+        uv = p * inv_cell + corner_offset
+        best, best_d2 = np.uint32(0), math.inf
+        if 0.0 <= uv.real < nx - 1 and 0.0 <= uv.imag < ny - 1:
+            corner = np.uint64(uv.real) * row + np.uint64(uv.imag)
+            best, best_d2 = _closest_of(
+                p,
+                points_c,
+                nearest_u[corner],
+                nearest_u[corner + one],
+                nearest_u[corner + row],
+                nearest_u[corner + row + one],
+            )
+        distance = math.sqrt(best_d2)
+        out_d[j] = distance
+        if distance < gate:  # w_ij = 1
+            index_out[j] = best
+            r = points_c[best] - p
+            nx_, ny_ = normals[best, 0], normals[best, 1]
+            q = p - trans  # lever arm about the sensor
+            a0 = ny_ * q.real - nx_ * q.imag  # n . (J q)
+            e = nx_ * r.real + ny_ * r.imag  # n . (r_i - p_j), the distance to the line
+            n += 1
+            w = 1.0
+            if robust_m > 0.0:
+                u = e / robust_m
+                w = 1.0 / (1.0 + u * u)  # Cauchy
+            wa0, wnx, wny = w * a0, w * nx_, w * ny_
+            h00 += wa0 * a0
+            h01 += wa0 * nx_
+            h02 += wa0 * ny_
+            h11 += wnx * nx_
+            h12 += wnx * ny_
+            h22 += wny * ny_
+            g0 += wa0 * e
+            g1 += wnx * e
+            g2 += wny * e
+        else:
+            index_out[j] = NO_MATCH
+    if n < 3:
+        return n, 0.0, 0j
+    lam = damping * (h00 + h11 + h22)
+    h00 += lam
+    h11 += lam
+    h22 += lam
+    # 3 x 3 symmetric solve by cofactors
+    c00 = h11 * h22 - h12 * h12
+    c01 = h02 * h12 - h01 * h22
+    c02 = h01 * h12 - h02 * h11
+    det = h00 * c00 + h01 * c01 + h02 * c02
+    if det <= 0.0:
+        return n, 0.0, 0j
+    c11 = h00 * h22 - h02 * h02
+    c12 = h01 * h02 - h00 * h12
+    c22 = h00 * h11 - h01 * h01
+    x0 = (c00 * g0 + c01 * g1 + c02 * g2) / det
+    x1 = (c01 * g0 + c11 * g1 + c12 * g2) / det
+    x2 = (c02 * g0 + c12 * g1 + c22 * g2) / det
+    return n, x0, complex(x1, x2)
 
 
 @njit(inline="always")

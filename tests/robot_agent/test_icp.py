@@ -8,7 +8,7 @@ import pytest
 
 from robot_agent.errors import ScanError
 from robot_agent.geometry import parse_geometry
-from robot_agent.icp import IcpConfig, LostReason, localise
+from robot_agent.icp import IcpConfig, IcpMethod, LostReason, localise
 from robot_agent.lidar_sim import World, simulate_scan
 from robot_agent.nearest import NearestPointGrid, build_nearest_grid
 from robot_agent.pointmap import build_map
@@ -222,3 +222,28 @@ def test_people_in_front_of_walls_do_not_look_like_a_wrong_pose(
     assert result.ok, result.lost_reason
     assert _errors(result.map_from_sensor, WP_E1)[0] < 0.03
     assert result.active_points < result.scan_points  # the people are outliers
+
+
+def test_point_to_line_against_point_to_point_on_seeded_perturbations(
+    scene: FloorScene, grid: NearestPointGrid
+) -> None:
+    """The same scans from the same guesses (up to 0.2 m and 5 degrees off): both methods
+    bring every pose back within 30 mm and 0.5 degrees, point-to-line (Gauss-Newton on the
+    lines of the map's normals) in fewer iterations and no less accurately (median)."""
+    rng = np.random.default_rng(31)
+    errors: dict[IcpMethod, list[float]] = {m: [] for m in IcpMethod}
+    iterations: dict[IcpMethod, list[int]] = {m: [] for m in IcpMethod}
+    for truth in POSES:
+        for _ in range(4):
+            points = _scan(scene, truth, rng)
+            guess = truth + np.r_[rng.uniform(-0.2, 0.2, 2), np.deg2rad(rng.uniform(-5, 5))]
+            for method in IcpMethod:
+                result = localise(grid, points, guess, IcpConfig(method=method))
+                assert result.ok, (method, result.lost_reason)
+                position_m, heading_rad = _errors(result.map_from_sensor, truth)
+                assert position_m < 0.03 and heading_rad < np.deg2rad(0.5), method
+                errors[method].append(position_m)
+                iterations[method].append(result.iterations)
+    line, point = IcpMethod.POINT_TO_LINE, IcpMethod.POINT_TO_POINT
+    assert np.median(iterations[line]) < np.median(iterations[point])
+    assert np.median(errors[line]) <= np.median(errors[point]) * 1.1
