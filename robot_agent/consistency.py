@@ -97,25 +97,19 @@ def _through_occupied(
     when it counts the misses), at most `MAX_STOP_SHORT_M`."""
     if scan.shape[0] == 0:
         return 0.0
-    j = np.arange(0, scan.shape[0], max(1, scan.shape[0] // beams))  # (B,) checked beams
-    checked = scan[j]
-    tangent = scan[np.minimum(j + 1, scan.shape[0] - 1)] - scan[np.maximum(j - 1, 0)]
-    span, length = np.abs(tangent), np.abs(checked)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        sine = np.abs((tangent * checked.conjugate()).imag) / (span * length)
-    sine = np.where((span > 0) & (span < 0.3), sine, 1.0)
-    stop = np.minimum(stop_short_m + GRAZING_BAND_M / np.maximum(sine, 1e-3), MAX_STOP_SHORT_M)
-    keep = length > stop + free.cell_m
-    if not keep.any():
-        return 0.0
-    crossed = _count_crossings(
-        rot * (checked[keep] / length[keep]),  # (B,) beam directions, map frame
-        np.minimum(length[keep] - stop[keep], max_m),
+    crossed, checked = _count_crossings(
+        scan,
+        max(1, scan.shape[0] // beams),
+        rot,
         trans,
-        free.cell_m / 2,
+        stop_short_m,
+        GRAZING_BAND_M,
+        MAX_STOP_SHORT_M,
+        max_m,
+        free.cell_m,
         free.occupied,
+        free.clearance,
         complex(free.origin[0], free.origin[1]),
-        1.0 / free.cell_m,
         free.shape[0],
         free.shape[1],
         grid.nearest,
@@ -126,28 +120,45 @@ def _through_occupied(
         grid.shape[1],
         facing,
     )
-    return crossed / int(np.count_nonzero(keep))
+    return crossed / checked if checked else 0.0
 
 
 @njit(cache=True, nogil=True)
 def _count_crossings(
-    direction, reach, trans, step, occupied, origin, inv_cell, nx, ny,
-    nearest, normals, inv_grid_cell, grid_offset, gx, gy, facing,
+    scan, stride, rot, trans, stop_short, band, max_stop, max_m, cell, occupied, clearance,
+    origin, nx, ny, nearest, normals, inv_grid_cell, grid_offset, gx, gy, facing,
 ):  # fmt: skip  # pragma: no cover (compiled)
-    """How many beams (unit `direction` ``(B,)`` from `trans`, up to `reach` ``(B,)``) have a
-    sample in an occupied cell whose nearest map point faces them."""
-    crossed = 0
-    for b in range(direction.shape[0]):
-        d = direction[b]
+    """Of every `stride`-th beam of `scan` ``(L,)`` (sensor frame) long enough to check, how
+    many have a sample in an occupied cell whose nearest map point faces them; and how many
+    were checked. Samples every half cell from the sensor at ``(rot, trans)``, skipping at
+    once what the grid's clearance says is free."""
+    crossed, checked, last = 0, 0, scan.shape[0] - 1
+    step, inv_cell = cell / 2, 1.0 / cell
+    for j in range(0, scan.shape[0], stride):
+        length = abs(scan[j])
+        tangent = scan[min(j + 1, last)] - scan[max(j - 1, 0)]  # through the neighbours
+        span = abs(tangent)
+        sine = 1.0
+        if 0.0 < span < 0.3 and length > 0.0:
+            sine = max(abs((tangent * scan[j].conjugate()).imag) / (span * length), 1e-3)
+        reach = length - min(stop_short + band / sine, max_stop)
+        if reach <= cell:
+            continue
+        checked += 1
+        reach = min(reach, max_m)
+        d = rot * scan[j] / length  # map frame
         s = step
-        while s < reach[b]:
+        while s < reach:
             p = trans + d * s
-            s += step
             uv = (p - origin) * inv_cell
             if not (0.0 <= uv.real < nx and 0.0 <= uv.imag < ny):
+                s += step
                 continue
-            if not occupied[int(uv.real) * ny + int(uv.imag)]:
+            c = int(uv.real) * ny + int(uv.imag)
+            if not occupied[c]:
+                s += max(step, clearance[c] - 1.5 * cell)  # no occupied cell nearer than that
                 continue
+            s += step
             g = p * inv_grid_cell + grid_offset  # the nearest-point grid's own cell
             if 0.0 <= g.real < gx and 0.0 <= g.imag < gy:
                 k = nearest[int(g.real) * gy + int(g.imag)]
@@ -155,4 +166,4 @@ def _count_crossings(
                     continue  # grazing the wall it is heading to
             crossed += 1
             break
-    return crossed
+    return crossed, checked

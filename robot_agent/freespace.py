@@ -22,6 +22,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy.ndimage import distance_transform_edt
 
 from robot_agent.se2 import transform_points
 
@@ -37,7 +38,9 @@ class FreeSpaceGrid:
     """Hit and miss counts ``(nx, ny)`` (uint16) of cells of side `cell_m` from `origin`
     ``(2,)`` (the corner of cell ``(0, 0)``, map frame), and the occupancy rule's parameters.
 
-    ``occupied``: bool ``(nx * ny,)``, row-major, derived from the counts."""
+    ``occupied``: bool ``(nx * ny,)``, row-major, derived from the counts; ``clearance``:
+    float32 ``(nx * ny,)``, the distance (m) from each cell's centre to the nearest occupied
+    cell's (a beam's march skips that far at once, less 1.5 cells)."""
 
     hits: NDArray[np.uint16]
     misses: NDArray[np.uint16]
@@ -46,12 +49,18 @@ class FreeSpaceGrid:
     min_hits: int = 2
     min_hit_ratio: float = 0.5
     occupied: NDArray[np.bool_] = field(init=False, repr=False)
+    clearance: NDArray[np.float32] = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         hits = self.hits.astype(np.float64)
         total = hits + self.misses
         occupied = (hits >= self.min_hits) & (hits >= self.min_hit_ratio * total)
         object.__setattr__(self, "occupied", occupied.reshape(-1))
+        if occupied.any():
+            clearance = distance_transform_edt(~occupied) * self.cell_m
+        else:
+            clearance = np.full(occupied.shape, np.inf)
+        object.__setattr__(self, "clearance", clearance.astype(np.float32).reshape(-1))
 
     @property
     def shape(self) -> tuple[int, int]:
