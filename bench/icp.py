@@ -1,18 +1,29 @@
-"""ICP benchmark: ours beside small_gicp and Open3D point-to-point ICP on the same scans.
+"""ICP benchmark: ours (point-to-point, point-to-line, as the robot runs it) beside small_gicp
+and Open3D at their best, on the Intel Research Lab log and on the simulated building; then
+relocalisation from a last good pose 1 to 3 m off along the corridor.
 
-    OMP_NUM_THREADS=1 .venv/bin/python bench/icp.py [--scans 200] [--map-resolution 0.01]
+    OMP_NUM_THREADS=1 .venv/bin/python bench/icp.py [--workload intel|sim|both]
+        [--scans 200] [--reloc-trials 1000] [--seed 0]
 
-Every method gets the same simulated UTM-30LX scans (1081 beams) of the example site's typical
-floor at random poses with random door states, the same map (the simulated survey, voxel
-filtered to >= 50,000 points), the same initial guesses (truth + N(0, 5 cm), N(0, 1 deg)), the
-same correspondence distance (0.3 m, one gate for every method) and up to 60 iterations. One
-thread everywhere: BLAS/OpenMP pinned to 1 through the environment before numpy is imported,
-``num_threads=1`` for small_gicp. Each method's map structure (our nearest-point grid,
-small_gicp's KdTree) is built once, outside the timing, and our numba kernel is compiled (or
-loaded from its cache) before it. Open3D's ``registration_icp`` builds a KDTreeFlann of the
-target inside every call and offers no way to pass one: its time is reported as measured and,
-as ``open3d_median_ms``, net of the separately timed tree build. The last line is a
-``key=value`` summary.
+Workloads (every method gets the same map, scans and initial guesses):
+
+- ``intel``: the Intel log (``../shared/data/radish``): the map is `build_map` of the
+  even-numbered scans at their SLAM-corrected poses, voxel 5 cm; the odd-numbered scans (not
+  in the map, 180 beams) are localised from the corrected pose + N(0, 10 cm) per axis and
+  N(0, 2 deg). Errors are disagreements with the SLAM solution, not survey truth.
+- ``sim``: simulated UTM-30LX scans (1081 beams) of the example site's typical floor at random
+  poses and door states; the map is the simulated survey at the robot's default voxel (2 cm);
+  guesses truth + N(0, 5 cm), N(0, 1 deg); errors against the simulator's truth.
+
+The peers' best configuration (swept here, each row a configuration): the same map as ours
+at its own voxel (the old benchmark gave them a 1 cm map of >= 50,000 points: a deeper tree
+and more candidates per query), a 0.3 m correspondence distance, and their convergence
+thresholds; the most accurate row of each peer is marked "best". small_gicp's KdTree is built
+once, outside the timing; Open3D's ``registration_icp`` builds a KDTreeFlann of the map in
+every call and offers no way to pass one: its rows are timed as called and the tree build is
+reported. Open3D point-to-plane gets our map normals (z = 0): it is point-to-line in 2D.
+One thread everywhere: BLAS/OpenMP pinned to 1 before numpy is imported, ``num_threads=1``
+for small_gicp. The last line is a ``key=value`` summary.
 """
 
 from __future__ import annotations
@@ -25,39 +36,41 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
 import argparse  # noqa: E402
 import time  # noqa: E402
 from collections.abc import Callable  # noqa: E402
+from dataclasses import dataclass  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from robot_agent.icp import IcpConfig, localise  # noqa: E402
+from robot_agent.icp import IcpConfig, IcpMethod, localise  # noqa: E402
 from robot_agent.lidar_sim import simulate_scan  # noqa: E402
-from robot_agent.nearest import build_nearest_grid  # noqa: E402
+from robot_agent.nearest import NearestPointGrid, build_nearest_grid  # noqa: E402
+from robot_agent.pointmap import PointMap, build_map  # noqa: E402
+from robot_agent.radish import read_carmen_log  # noqa: E402
+from robot_agent.relocalise import relocalise  # noqa: E402
 from robot_agent.scan import UTM_30LX, points_in_sensor  # noqa: E402
 from robot_agent.se2 import wrap_angle  # noqa: E402
 from robot_agent.survey import build_survey_map, floor_scene, survey_poses  # noqa: E402
 from site_model import load_site  # noqa: E402
 
-SITE = Path(__file__).resolve().parents[1] / "examples" / "paper-building" / "site.yaml"
+REPO = Path(__file__).resolve().parents[1]
+SITE = REPO / "examples" / "paper-building" / "site.yaml"
+INTEL_LOG = REPO.parent / "shared" / "data" / "radish" / "intel-corrected.log.gz"
 GATE_M = 0.3
-MAX_ITERATIONS = 60
 
 
-def _matrix(pose: np.ndarray) -> np.ndarray:
-    c, s = np.cos(pose[2]), np.sin(pose[2])
-    m = np.eye(4)
-    m[:2, :2] = [[c, -s], [s, c]]
-    m[:2, 3] = pose[:2]
-    return m
+@dataclass
+class Workload:
+    name: str
+    point_map: PointMap
+    scans: list[np.ndarray]
+    truths: np.ndarray
+    guesses: np.ndarray
+    beams: int
 
 
-def _pose(matrix: np.ndarray) -> np.ndarray:
-    return np.array([matrix[0, 3], matrix[1, 3], np.arctan2(matrix[1, 0], matrix[0, 0])])
-
-
-def make_workload(n: int, resolution: float, seed: int):
-    site = load_site(SITE)
-    scene = floor_scene(site, "1")
-    point_map = build_survey_map(scene, resolution_m=resolution, seed=seed)
+def sim_workload(n: int, seed: int) -> Workload:
+    scene = floor_scene(load_site(SITE), "1")
+    point_map = build_survey_map(scene, resolution_m=0.02, seed=seed)
     rng = np.random.default_rng(seed + 1)
     path = survey_poses(scene.geometry.survey_path, 0.1)
     picks = path[rng.integers(0, path.shape[0], n)]
@@ -72,16 +85,42 @@ def make_workload(n: int, resolution: float, seed: int):
         for t in truths
     ]
     guesses = truths + rng.normal(size=(n, 3)) * [0.05, 0.05, np.deg2rad(1.0)]
-    return point_map, scans, truths, guesses
+    return Workload("sim", point_map, scans, truths, guesses, UTM_30LX.beams)
 
 
-def run(name: str, solve: Callable[[np.ndarray, np.ndarray], np.ndarray], scans, truths, guesses):
-    for k in range(min(5, len(scans))):  # warm-up
-        solve(scans[k], guesses[k])
+def intel_workload(seed: int) -> Workload:
+    log = read_carmen_log(INTEL_LOG)
+    clouds = [points_in_sensor(r, log.spec) for r in log.ranges]
+    even, odd = np.arange(0, len(log), 2), np.arange(1, len(log), 2)
+    point_map = build_map([clouds[i] for i in even], log.map_from_laser[even], resolution_m=0.05)
+    rng = np.random.default_rng(seed + 1)
+    truths = log.map_from_laser[odd]
+    guesses = truths + rng.normal(size=(odd.shape[0], 3)) * [0.1, 0.1, np.deg2rad(2.0)]
+    return Workload("intel", point_map, [clouds[i] for i in odd], truths, guesses, log.spec.beams)
+
+
+def _matrix(pose: np.ndarray) -> np.ndarray:
+    c, s = np.cos(pose[2]), np.sin(pose[2])
+    m = np.eye(4)
+    m[:2, :2] = [[c, -s], [s, c]]
+    m[:2, 3] = pose[:2]
+    return m
+
+
+def _pose(matrix: np.ndarray) -> np.ndarray:
+    return np.array([matrix[0, 3], matrix[1, 3], np.arctan2(matrix[1, 0], matrix[0, 0])])
+
+
+Solver = Callable[[int, np.ndarray], np.ndarray]
+
+
+def run(name: str, solve: Solver, w: Workload) -> dict:
+    for k in range(min(5, len(w.scans))):  # warm-up
+        solve(k, w.guesses[k])
     seconds, pos, head = [], [], []
-    for scan, truth, guess in zip(scans, truths, guesses, strict=True):
+    for k, (truth, guess) in enumerate(zip(w.truths, w.guesses, strict=True)):
         start = time.perf_counter()
-        estimate = solve(scan, guess)
+        estimate = solve(k, guess)
         seconds.append(time.perf_counter() - start)
         pos.append(np.hypot(*(estimate[:2] - truth[:2])))
         head.append(abs(wrap_angle(estimate[2] - truth[2])))
@@ -96,169 +135,226 @@ def run(name: str, solve: Callable[[np.ndarray, np.ndarray], np.ndarray], scans,
     }
 
 
-def main() -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--scans", type=int, default=200)
-    parser.add_argument("--map-resolution", type=float, default=0.01)
-    parser.add_argument("--seed", type=int, default=0)
-    args = parser.parse_args()
-
-    point_map, scans, truths, guesses = make_workload(args.scans, args.map_resolution, args.seed)
-    map_xyz = np.column_stack((point_map.points_in_map, np.zeros(len(point_map))))
-    results = []
-
-    start = time.perf_counter()
-    grid = build_nearest_grid(point_map)
-    grid_s = time.perf_counter() - start
-    start = time.perf_counter()
-    localise(grid, scans[0], guesses[0])  # compiles the ICP kernel, or loads numba's cache
-    compile_s = time.perf_counter() - start
-    same_gate = IcpConfig(
-        max_correspondence_m=GATE_M,
-        final_correspondence_m=GATE_M,
-        max_iterations=MAX_ITERATIONS,
-        max_see_through=None,  # like for like: the peers have no free-space check
-    )
-    results.append(
-        run(
-            "ours, ICP only (one 0.3 m gate, no see-through check)",
-            lambda s, g: localise(grid, s, g, same_gate).map_from_sensor,
-            scans,
-            truths,
-            guesses,
+def ours(w: Workload, grid: NearestPointGrid) -> list[dict]:
+    p2p = IcpConfig(method=IcpMethod.POINT_TO_POINT, max_see_through=None)
+    p2l = IcpConfig(method=IcpMethod.POINT_TO_LINE, max_see_through=None)
+    rows = []
+    for name, config in (
+        ("ours, point-to-point (ICP only)", p2p),
+        ("ours, point-to-line (ICP only)", p2l),
+        ("ours, as the robot runs it (point-to-line, every check)", IcpConfig()),
+    ):
+        localise(grid, w.scans[0], w.guesses[0], config)  # compiles, or loads numba's cache
+        rows.append(
+            run(name, lambda k, g, c=config: localise(grid, w.scans[k], g, c).map_from_sensor, w)
         )
-    )
-    results.append(
-        run(
-            "ours, as the robot runs it (0.3 then 0.1 m gate, see-through check)",
-            lambda s, g: localise(grid, s, g).map_from_sensor,
-            scans,
-            truths,
-            guesses,
-        )
-    )
-    notes = [
-        f"our nearest-point grid: {grid.shape[0]}x{grid.shape[1]} cells, built in "
-        f"{grid_s:.1f} s, once",
-        f"our compiled ICP kernel (numba) ready in {compile_s:.1f} s (compiled, or loaded from "
-        "its cache), once, before the timing",
-    ]
+        if name.startswith("ours, as the robot"):
+            oks = [localise(grid, s, g).ok for s, g in zip(w.scans, w.guesses, strict=True)]
+            rows[-1]["ok"] = float(np.mean(oks))
+    return rows
 
+
+def small_gicp_rows(w: Workload, xyz: np.ndarray, notes: list[str]) -> list[dict]:
     try:
         import small_gicp
+    except ImportError:
+        notes.append("small_gicp not installed (pip install -e .[bench])")
+        return []
+    target = small_gicp.PointCloud(xyz)
+    start = time.perf_counter()
+    tree = small_gicp.KdTree(target, num_threads=1)
+    notes.append(
+        f"small_gicp KdTree of the {w.name} map built in "
+        f"{1000 * (time.perf_counter() - start):.1f} ms, once"
+    )
+    sources = [small_gicp.PointCloud(np.column_stack((s, np.zeros(len(s))))) for s in w.scans]
+    rows = []
+    for label, iterations, rot_eps, trans_eps in (
+        ("defaults: eps 0.1 deg / 1 mm, 20 it", 20, np.deg2rad(0.1), 1e-3),
+        ("eps 1e-4 rad / 0.1 mm, 60 it", 60, 1e-4, 1e-4),
+    ):
 
-        target = small_gicp.PointCloud(map_xyz)
-        start = time.perf_counter()
-        tree = small_gicp.KdTree(target, num_threads=1)
-        notes.append(
-            f"small_gicp KdTree built in {1000 * (time.perf_counter() - start):.0f} ms, once"
-        )
-        sources = {
-            id(s): small_gicp.PointCloud(np.column_stack((s, np.zeros(len(s))))) for s in scans
-        }
-
-        def small(scan: np.ndarray, guess: np.ndarray) -> np.ndarray:
+        def solve(k: int, guess: np.ndarray, it=iterations, re=rot_eps, te=trans_eps) -> np.ndarray:
             result = small_gicp.align(
                 target,
-                sources[id(scan)],
+                sources[k],
                 tree,
                 init_T_target_source=_matrix(guess),
                 registration_type="ICP",
                 max_correspondence_distance=GATE_M,
                 num_threads=1,
-                max_iterations=MAX_ITERATIONS,
-                rotation_epsilon=1e-4,
-                translation_epsilon=1e-4,
+                max_iterations=it,
+                rotation_epsilon=re,
+                translation_epsilon=te,
             )
             return _pose(result.T_target_source)
 
-        results.append(run("small_gicp ICP (KdTree prebuilt)", small, scans, truths, guesses))
-    except ImportError:
-        notes.append("small_gicp not installed (pip install -e .[bench])")
+        rows.append(run(f"small_gicp ICP ({label})", solve, w))
+    return _mark_best(rows)
 
+
+def open3d_rows(w: Workload, xyz: np.ndarray, grid: NearestPointGrid, notes: list[str]):
     try:
         import open3d as o3d
-
-        reg = o3d.pipelines.registration
-        o3d_target = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(map_xyz))
-        builds = []
-        for _ in range(5):
-            start = time.perf_counter()
-            o3d.geometry.KDTreeFlann(o3d_target)
-            builds.append(time.perf_counter() - start)
-        build_ms = 1000 * float(np.median(builds))
-        o3d_sources = {
-            id(s): o3d.geometry.PointCloud(
-                o3d.utility.Vector3dVector(np.column_stack((s, np.zeros(len(s)))))
-            )
-            for s in scans
-        }
-        criteria = reg.ICPConvergenceCriteria(
-            relative_fitness=1e-7, relative_rmse=1e-7, max_iteration=MAX_ITERATIONS
-        )
-
-        def open3d(scan: np.ndarray, guess: np.ndarray) -> np.ndarray:
-            result = reg.registration_icp(
-                o3d_sources[id(scan)],
-                o3d_target,
-                GATE_M,
-                _matrix(guess),
-                reg.TransformationEstimationPointToPoint(),
-                criteria,
-            )
-            return _pose(np.asarray(result.transformation))
-
-        o3d_result = run("Open3D ICP (as called)", open3d, scans, truths, guesses)
-        net = dict(
-            o3d_result,
-            name="Open3D ICP, net of its tree build",
-            median_ms=o3d_result["median_ms"] - build_ms,
-            p95_ms=o3d_result["p95_ms"] - build_ms,
-        )
-        results += [o3d_result, net]
-        notes.append(
-            f"Open3D builds a KDTreeFlann of the map in every call: {build_ms:.1f} ms "
-            "(median of 5 builds), subtracted in the 'net' row"
-        )
     except ImportError:
         notes.append("open3d not installed (pip install -e .[bench])")
+        return []
+    reg = o3d.pipelines.registration
+    target = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(xyz))
+    normals = np.column_stack((grid.normals[:-1], np.zeros(len(xyz))))
+    target.normals = o3d.utility.Vector3dVector(normals)
+    builds = []
+    for _ in range(5):
+        start = time.perf_counter()
+        o3d.geometry.KDTreeFlann(target)
+        builds.append(time.perf_counter() - start)
+    build_ms = 1000 * float(np.median(builds))
+    notes.append(
+        f"Open3D builds a KDTreeFlann of the {w.name} map in every call: "
+        f"{build_ms:.2f} ms (median of 5), inside its rows"
+    )
+    sources = [
+        o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.column_stack((s, np.zeros(len(s))))))
+        for s in w.scans
+    ]
+    rows = []
+    point, plane = (
+        reg.TransformationEstimationPointToPoint,
+        reg.TransformationEstimationPointToPlane,
+    )
+    for label, estimation, rel in (
+        ("point-to-point, rel 1e-6", point(), 1e-6),
+        ("point-to-plane with our normals, rel 1e-6", plane(), 1e-6),
+    ):
+        criteria = reg.ICPConvergenceCriteria(
+            relative_fitness=rel, relative_rmse=rel, max_iteration=60
+        )
 
-    ours = results[0]
+        def solve(k: int, guess: np.ndarray, e=estimation, c=criteria) -> np.ndarray:
+            result = reg.registration_icp(sources[k], target, GATE_M, _matrix(guess), e, c)
+            return _pose(np.asarray(result.transformation))
+
+        rows.append(run(f"Open3D ICP ({label})", solve, w))
+    return _mark_best(rows)
+
+
+def _mark_best(rows: list[dict]) -> list[dict]:
+    if rows:
+        best = min(rows, key=lambda r: (round(r["median_err_mm"], 1), r["median_ms"]))
+        best["name"] += " **best**"
+        best["best"] = True
+    return rows
+
+
+def bench_workload(w: Workload) -> tuple[list[dict], list[str]]:
+    start = time.perf_counter()
+    grid = build_nearest_grid(w.point_map)
+    notes = [
+        f"our nearest-point grid {grid.shape[0]}x{grid.shape[1]} and free-space grid "
+        f"built in {time.perf_counter() - start:.1f} s, once"
+    ]
+    xyz = np.column_stack((w.point_map.points_in_map, np.zeros(len(w.point_map))))
+    rows = ours(w, grid) + small_gicp_rows(w, xyz, notes) + open3d_rows(w, xyz, grid, notes)
+    robot = rows[2]
     print(
-        f"scans: {len(scans)} x {UTM_30LX.beams} beams ({np.median([len(s) for s in scans]):.0f}"
-        f" returns, median); map: {len(point_map)} points (voxel {args.map_resolution} m); "
-        f"gate {GATE_M} m; <= {MAX_ITERATIONS} iterations; 1 thread"
+        f"\n### {w.name}: {len(w.scans)} scans x {w.beams} beams "
+        f"({np.median([len(s) for s in w.scans]):.0f} returns, median); map: "
+        f"{len(w.point_map)} points (voxel {w.point_map.resolution_m} m); gate {GATE_M} m; "
+        "1 thread\n"
     )
     print(
-        "| method | median ms | p95 ms | x ours (median) | median err mm | p95 err mm "
+        "| method | median ms | p95 ms | x robot (median) | median err mm | p95 err mm "
         "| median err deg |"
     )
     print("|---|---|---|---|---|---|---|")
-    for r in results:
+    for r in rows:
         print(
             f"| {r['name']} | {r['median_ms']:.3f} | {r['p95_ms']:.3f} | "
-            f"{r['median_ms'] / ours['median_ms']:.1f} | {r['median_err_mm']:.1f} | "
+            f"{r['median_ms'] / robot['median_ms']:.1f} | {r['median_err_mm']:.1f} | "
             f"{r['p95_err_mm']:.1f} | {r['median_err_deg']:.3f} |"
         )
+    print(f"\n- as the robot runs it, {robot['ok']:.1%} of the scans are trusted")
     for note in notes:
         print(f"- {note}")
-    by = {r["name"]: r for r in results}
-    sg = by.get("small_gicp ICP (KdTree prebuilt)")
-    o3 = by.get("Open3D ICP, net of its tree build")
-    summary = {
-        "scan_points": UTM_30LX.beams,
-        "map_points": len(point_map),
-        "ours_median_ms": f"{ours['median_ms']:.3f}",
-        "ours_p95_ms": f"{ours['p95_ms']:.3f}",
-        "small_gicp_median_ms": f"{sg['median_ms']:.3f}" if sg else "nan",
-        "open3d_median_ms": f"{o3['median_ms']:.3f}" if o3 else "nan",
-        "speedup_vs_small_gicp": f"{sg['median_ms'] / ours['median_ms']:.1f}" if sg else "nan",
-        "ours_median_err_mm": f"{ours['median_err_mm']:.2f}",
-        "small_gicp_median_err_mm": f"{sg['median_err_mm']:.2f}" if sg else "nan",
-        "open3d_median_err_mm": f"{o3['median_err_mm']:.2f}" if o3 else "nan",
-        "threads": 1,
-    }
-    print(" ".join(f"{k}={v}" for k, v in summary.items()))
+    return rows, notes
+
+
+def bench_relocalise(trials: int, seed: int) -> dict:
+    """Last good pose 1 to 3 m off along the corridor (plus N(0, 10 cm), N(0, 5 deg))."""
+    scene = floor_scene(load_site(SITE), "1")
+    grid = build_nearest_grid(build_survey_map(scene, resolution_m=0.02, seed=seed))
+    rng = np.random.default_rng(seed + 2)
+    outcomes = {"right": 0, "wrong": 0, "refused": 0}
+    seconds = []
+    for _ in range(trials):
+        truth = np.array([rng.uniform(3, 27), rng.uniform(0.8, 2.2), rng.uniform(-np.pi, np.pi)])
+        off = rng.choice([-1.0, 1.0]) * rng.uniform(1.0, 3.0)
+        last_good = truth + np.array([off, rng.normal(0, 0.1), np.deg2rad(rng.normal(0, 5))])
+        doors = {"E1": rng.random(), "E2": rng.random()}
+        ranges = simulate_scan(scene.world, truth, UTM_30LX, door_fractions=doors, rng=rng)
+        outcome = relocalise(grid, points_in_sensor(ranges, UTM_30LX), last_good=last_good)
+        seconds.append(outcome.seconds)
+        if not outcome.ok:
+            outcomes["refused"] += 1
+            continue
+        est = outcome.map_from_sensor
+        right = (
+            np.hypot(*(est[:2] - truth[:2])) < 0.05 and abs(wrap_angle(est[2] - truth[2])) < 0.02
+        )
+        outcomes["right" if right else "wrong"] += 1
+    ms = np.array(seconds) * 1000
+    print(
+        f"\n### relocalisation (sim, typical floor): {trials} trials, last good pose 1-3 m off "
+        "along the corridor\n"
+    )
+    print("| accepted, right (< 5 cm, 1.1 deg) | accepted, wrong | refused | median ms | p95 ms |")
+    print("|---|---|---|---|---|")
+    print(
+        f"| {outcomes['right']} | {outcomes['wrong']} | {outcomes['refused']} | "
+        f"{np.median(ms):.1f} | {np.percentile(ms, 95):.1f} |"
+    )
+    return {**outcomes, "median_ms": float(np.median(ms))}
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--workload", choices=("intel", "sim", "both"), default="both")
+    parser.add_argument("--scans", type=int, default=200, help="simulated scans")
+    parser.add_argument("--reloc-trials", type=int, default=1000)
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args()
+    summary: dict[str, str] = {"threads": "1"}
+    workloads = []
+    if args.workload in ("intel", "both"):
+        if INTEL_LOG.is_file():
+            workloads.append(intel_workload(args.seed))
+        else:
+            print(f"- the Intel log is not at {INTEL_LOG}: skipped")
+    if args.workload in ("sim", "both"):
+        workloads.append(sim_workload(args.scans, args.seed))
+    for w in workloads:
+        rows, _ = bench_workload(w)
+        robot, line = rows[2], rows[1]
+        summary[f"{w.name}_robot_median_ms"] = f"{robot['median_ms']:.3f}"
+        summary[f"{w.name}_robot_err_mm"] = f"{robot['median_err_mm']:.1f}"
+        summary[f"{w.name}_p2l_err_mm"] = f"{line['median_err_mm']:.1f}"
+        summary[f"{w.name}_p2l_err_deg"] = f"{line['median_err_deg']:.3f}"
+        best = [r for r in rows if r.get("best")]
+        if best:
+            peer = min(best, key=lambda r: r["median_err_mm"])
+            summary[f"{w.name}_best_peer_err_mm"] = f"{peer['median_err_mm']:.1f}"
+            summary[f"{w.name}_best_peer_err_deg"] = f"{peer['median_err_deg']:.3f}"
+        sg = [r for r in best if r["name"].startswith("small_gicp")]
+        if sg:
+            summary[f"{w.name}_speedup_vs_small_gicp_best"] = (
+                f"{sg[0]['median_ms'] / robot['median_ms']:.1f}"
+            )
+    if args.reloc_trials > 0:
+        reloc = bench_relocalise(args.reloc_trials, args.seed)
+        summary |= {
+            f"reloc_{k}": f"{v:.1f}" if isinstance(v, float) else str(v) for k, v in reloc.items()
+        }
+    print("\n" + " ".join(f"{k}={v}" for k, v in summary.items()))
     return 0
 
 
