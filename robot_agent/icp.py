@@ -238,6 +238,7 @@ def describe_checks(grid: NearestPointGrid, config: IcpConfig = IcpConfig()) -> 
     elif c.max_see_through is not None:
         see_through = f"on, map points only (no free-space grid), <= {c.max_see_through_points:.0%}"
     return [
+        f"method: {c.method.value.replace('_', '-')}",
         f"matches: >= {c.min_active_points} and >= {c.min_active_fraction:.0%} of the points",
         f"jump from the guess: <= {c.max_jump_m} m and {c.max_jump_rad} rad",
         f"convergence: < {c.tolerance_m} m and {c.tolerance_rad} rad within "
