@@ -31,11 +31,17 @@ from numpy.typing import NDArray
 from robot_agent.consistency import see_through_fraction
 from robot_agent.elevator_geometry import Rectangles
 from robot_agent.errors import ScanError
-from robot_agent.icp_kernel import NO_MATCH, InlierSums, active_statistics, match_and_sum
+from robot_agent.icp_kernel import (
+    NO_MATCH,
+    InlierSums,
+    active_statistics,
+    match_and_solve_pl,
+    match_and_sum,
+)
 from robot_agent.nearest import NearestPointGrid
 from robot_agent.se2 import transform_points, wrap_angle
 
-__all__ = ["IcpConfig", "IcpResult", "LostReason", "localise"]
+__all__ = ["IcpConfig", "IcpMethod", "IcpResult", "LostReason", "describe_checks", "localise"]
 
 FloatArray = NDArray[np.float64]
 
@@ -49,8 +55,19 @@ class LostReason(StrEnum):
     SEES_THROUGH_WALLS = "sees_through_walls"  # beams cross mapped walls: a wrong fit
 
 
+class IcpMethod(StrEnum):
+    """The error ICP minimises: distances to the map points (equation (3)), or to the lines
+    through them along the map's normals (Censi's PL-ICP, as in csm)."""
+
+    POINT_TO_POINT = "point_to_point"
+    POINT_TO_LINE = "point_to_line"
+
+
 @dataclass(frozen=True)
 class IcpConfig:
+    method: IcpMethod = IcpMethod.POINT_TO_LINE
+    line_damping: float = 1e-6  # point-to-line: of the normal equations' trace
+    robust_m: float = 0.0  # point-to-line: Cauchy scale of the line distances (0: none)
     # the gate: a farther pair is an outlier (w_ij = 0); wide to capture, then tight to refine,
     # so that a door in motion near its jambs does not pull the pose (paper Figures 8-11)
     max_correspondence_m: float = 0.3
@@ -67,8 +84,12 @@ class IcpConfig:
     min_weak_fraction: float = 0.05  # ... and as a fraction of the active points
     max_extrapolation: float = 10.0  # cap of an accelerated step, in last steps
     # at most this fraction of the checked beams may cross a mapped wall (robot_agent.
-    # consistency); None skips the check
-    max_see_through: float | None = 0.1
+    # consistency): an occupied cell of the map's free-space grid (measured on the Intel log:
+    # 98 % of the scans at their ICP pose under 0.06, a pose 3 m off along a corridor 0.076),
+    # or, for a map of points only, a map point (then at most `max_see_through_points`);
+    # None skips the check
+    max_see_through: float | None = 0.06
+    max_see_through_points: float = 0.1
 
 
 @dataclass(frozen=True)
@@ -130,22 +151,49 @@ def localise(
     trans = complex(guess[0], guess[1])  # t
     gate = config.max_correspondence_m
     previous: tuple[complex, float] | None = None  # last parameter change, for extrapolation
+    last: tuple[complex, float] | None = None  # last parameter change, to detect a cycle
     converged = False
     iteration = 0
     # per scan point: its map point r_i (NO_MATCH when w_ij = 0) and the distance to it
     index = np.full(scan.shape[0], NO_MATCH, dtype=np.intp)
     distance = np.full(scan.shape[0], np.inf)
     for iteration in range(1, config.max_iterations + 1):  # noqa: B007 (reported below)
-        # r_i closest to R d_j + t, within the gate (w_ij = 1), and the sums over those pairs
-        sums = match_and_sum(grid, scan, rot, trans, gate, index, distance)
-        if sums.n < 3:
-            break
-        # (R', t') = argmin sum w_ij |r_i - (R' (R d_j + t) + t')|^2, in closed form (2D Kabsch)
-        step_rot, step_trans = _kabsch_step(sums)
+        if config.method is IcpMethod.POINT_TO_LINE:
+            # r_i closest to R d_j + t within the gate, and the Gauss-Newton step of
+            # sum w_ij (n_i . (r_i - (R' (R d_j + t) + t')))^2 about t (PL-ICP)
+            pairs, turn, shift = match_and_solve_pl(
+                grid,
+                scan,
+                rot,
+                trans,
+                gate,
+                index,
+                distance,
+                config.line_damping,
+                config.robust_m,
+            )
+            if pairs < 3:
+                break
+            step_rot = cmath.exp(1j * turn)
+            step_trans = trans + shift - step_rot * trans  # R' t + t' = t + dt
+        else:
+            # r_i closest to R d_j + t, within the gate (w_ij = 1), and the sums over the pairs
+            sums = match_and_sum(grid, scan, rot, trans, gate, index, distance)
+            if sums.n < 3:
+                break
+            # (R', t') = argmin sum w_ij |r_i - (R' (R d_j + t) + t')|^2, closed form (Kabsch)
+            step_rot, step_trans = _kabsch_step(sums)
         rot, new_trans = step_rot * rot, step_rot * trans + step_trans
         change = (new_trans - trans, cmath.phase(step_rot))
         trans = new_trans
-        if abs(change[0]) < config.tolerance_m and abs(change[1]) < config.tolerance_rad:
+        # a step that undoes the last one: a 2-cycle between two sets of pairs (a point
+        # flipping between two lines, PL-ICP's usual end); stop midway
+        cycle = last is not None and _small(change[0] + last[0], change[1] + last[1], config)
+        last = change
+        if cycle:
+            trans -= change[0] / 2
+            rot *= cmath.exp(-0.5j * change[1])
+        if cycle or _small(change[0], change[1], config):
             if gate <= config.final_correspondence_m:
                 converged = True
                 break
@@ -175,9 +223,35 @@ def localise(
     )
     if result.ok and config.max_see_through is not None:
         see_through = see_through_fraction(grid, scan, rot, trans)
-        if see_through > config.max_see_through:
+        limit = config.max_see_through if grid.free_space else config.max_see_through_points
+        if see_through > limit:
             return replace(result, lost_reason=LostReason.SEES_THROUGH_WALLS)
     return result
+
+
+def describe_checks(grid: NearestPointGrid, config: IcpConfig = IcpConfig()) -> list[str]:
+    """The checks `localise` applies with `config` on `grid`'s map, in words, for reports."""
+    c = config
+    see_through = "off"
+    if c.max_see_through is not None and grid.free_space is not None:
+        see_through = f"on, free-space grid, <= {c.max_see_through:.0%} of beams through walls"
+    elif c.max_see_through is not None:
+        see_through = f"on, map points only (no free-space grid), <= {c.max_see_through_points:.0%}"
+    return [
+        f"method: {c.method.value.replace('_', '-')}",
+        f"matches: >= {c.min_active_points} and >= {c.min_active_fraction:.0%} of the points",
+        f"jump from the guess: <= {c.max_jump_m} m and {c.max_jump_rad} rad",
+        f"convergence: < {c.tolerance_m} m and {c.tolerance_rad} rad within "
+        f"{c.max_iterations} iterations (gate {c.max_correspondence_m} then "
+        f"{c.final_correspondence_m} m)",
+        f"degeneracy: weak constraint >= {c.min_weak_constraint} and "
+        f">= {c.min_weak_fraction:.0%} of the matches",
+        f"see-through: {see_through}",
+    ]
+
+
+def _small(shift: complex, turn: float, config: IcpConfig) -> bool:
+    return abs(shift) < config.tolerance_m and abs(turn) < config.tolerance_rad
 
 
 def _kabsch_step(sums: InlierSums) -> tuple[complex, complex]:
