@@ -14,7 +14,7 @@ import asyncio
 import time
 from datetime import datetime
 
-from sqlalchemy import bindparam, update
+from sqlalchemy import bindparam
 from sqlalchemy.ext.asyncio import AsyncSession, async_sessionmaker
 
 from broker.auth.models import CredentialRow
@@ -68,13 +68,13 @@ class Authenticator:
         if not used:
             return
         try:
+            table = CredentialRow.__table__
             async with self._sessionmaker() as session:
                 await session.execute(
-                    update(CredentialRow)
-                    .where(CredentialRow.id == bindparam("credential"))
+                    table.update()
+                    .where(table.c.id == bindparam("credential"))
                     .values(last_used_at=bindparam("at")),
                     [{"credential": c, "at": at} for c, at in used.items()],
-                    execution_options={"synchronize_session": False},
                 )
                 await session.commit()
         except BaseException:

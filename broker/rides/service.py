@@ -8,7 +8,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from datetime import UTC, datetime
 
-from sqlalchemy import select
+from sqlalchemy import bindparam, func, select
 from sqlalchemy.ext.asyncio import AsyncSession
 
 from broker.core.ride import TERMINAL, Ride, RideEvent, RideState, Transition
@@ -56,43 +56,73 @@ def row_to_ride(row: RideRow) -> Ride:
 
 
 async def save_rides(session: AsyncSession, rides: Sequence[Ride]) -> None:
-    """Insert or update each ride and append the transitions the database does not have yet."""
+    """Insert or update each ride and append the transitions the database does not have yet.
+
+    A fixed number of statements whatever the number of rides (one query for what is stored,
+    then one executemany each for new rides, changed rides and new transitions): the outbox
+    stores a whole batch of a busy fleet at once.
+    """
+    if not rides:
+        return
+    counts = await session.execute(
+        select(RideTransitionRow.ride_id, func.count())
+        .where(RideTransitionRow.ride_id.in_([ride.id for ride in rides]))
+        .group_by(RideTransitionRow.ride_id)
+    )
+    stored: dict[str, int] = {ride_id: count for ride_id, count in counts}
+    new, changed, transitions = [], [], []
     for ride in rides:
-        row = await session.get(RideRow, ride.id)
-        if row is None:
-            row = RideRow(
-                id=ride.id,
-                robot_id=ride.robot_id,
-                client_request_id=ride.client_request_id,
-                origin=ride.origin,
-                destination=ride.destination,
-                footprint_m2=ride.footprint_m2,
-                priority=ride.priority,
-                created_at=to_datetime(ride.requested_at),
-                state=ride.state,
-                robot_at_hall=ride.robot_at_hall,
+        values = {
+            "state": ride.state.value,
+            "elevator_id": ride.elevator_id,
+            "target": ride.target if ride.target != ride.destination else None,
+            "robot_at_hall": ride.robot_at_hall,
+            "failure_reason": ride.failure_reason,
+            "updated_at": to_datetime(ride.history[-1].at),
+        }
+        if ride.id in stored:
+            changed.append({"ride": ride.id, **values})
+        else:
+            new.append(
+                {
+                    "id": ride.id,
+                    "robot_id": ride.robot_id,
+                    "client_request_id": ride.client_request_id,
+                    "origin": ride.origin,
+                    "destination": ride.destination,
+                    "footprint_m2": ride.footprint_m2,
+                    "priority": ride.priority,
+                    "created_at": to_datetime(ride.requested_at),
+                    "version": 1,
+                    **values,
+                }
             )
-            session.add(row)
-        row.state = ride.state
-        row.elevator_id = ride.elevator_id
-        row.target = ride.target if ride.target != ride.destination else None
-        row.robot_at_hall = ride.robot_at_hall
-        row.failure_reason = ride.failure_reason
-        row.updated_at = to_datetime(ride.history[-1].at)
-        for record in ride.history[len(row.transitions) :]:
-            row.transitions.append(
-                RideTransitionRow(
-                    seq=record.seq,
-                    from_state=record.from_state,
-                    to_state=record.to_state,
-                    event=record.event,
-                    cause=record.cause[:500],
-                    actor=record.actor,
-                    at=to_datetime(record.at),
-                    detail=record.detail,
-                )
-            )
-    await session.flush()
+        transitions += [
+            {
+                "ride_id": ride.id,
+                "seq": record.seq,
+                "from_state": record.from_state.value if record.from_state else None,
+                "to_state": record.to_state.value,
+                "event": record.event.value if record.event else None,
+                "cause": record.cause[:500],
+                "actor": record.actor,
+                "at": to_datetime(record.at),
+                "detail": record.detail,
+            }
+            for record in ride.history[stored.get(ride.id, 0) :]
+        ]
+    rides_table, transitions_table = RideRow.__table__, RideTransitionRow.__table__
+    if new:
+        await session.execute(rides_table.insert(), new)
+    if changed:
+        await session.execute(
+            rides_table.update()
+            .where(rides_table.c.id == bindparam("ride"))
+            .values(version=rides_table.c.version + 1),
+            changed,
+        )
+    if transitions:
+        await session.execute(transitions_table.insert(), transitions)
 
 
 async def get_ride(session: AsyncSession, ride_id: str) -> Ride | None:
