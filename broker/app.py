@@ -54,7 +54,8 @@ def create_app(
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         db = create_engine(settings.database.url, echo=settings.database.echo)
         sessionmaker = create_sessionmaker(db)
-        bus = EventBus()
+        events = settings.events
+        bus = EventBus(queue_size=events.queue_size, replay_size=events.replay_size)
         live = store or (
             RedisStore(settings.live.redis_url, prefix=settings.live.redis_prefix)
             if settings.live.redis_url

@@ -113,6 +113,20 @@ class EmulatorSettings(_Group):
     people_rate: float = Field(default=1.0, ge=0, description="people calling a car per minute")
 
 
+class EventSettings(_Group):
+    """The event stream, ``GET /api/v1/events``."""
+
+    keepalive_s: float = Field(
+        default=15.0, gt=0, le=300, description="a keepalive once nothing was sent this long"
+    )
+    replay_size: int = Field(
+        default=10_000, ge=0, le=1_000_000, description="events kept for Last-Event-ID replay"
+    )
+    queue_size: int = Field(
+        default=1000, ge=1, le=100_000, description="events waiting for one reader at most"
+    )
+
+
 class Settings(BaseSettings):
     model_config = SettingsConfigDict(
         env_prefix="BROKER_", env_nested_delimiter="__", extra="ignore"
@@ -126,6 +140,7 @@ class Settings(BaseSettings):
     leases: LeaseSettings = Field(default_factory=LeaseSettings)
     adapters: AdapterSettings = Field(default_factory=AdapterSettings)
     emulator: EmulatorSettings = Field(default_factory=EmulatorSettings)
+    events: EventSettings = Field(default_factory=EventSettings)
 
 
 @lru_cache

@@ -1,19 +1,26 @@
-"""The broker's event stream: every state change, to every subscriber.
+"""The broker's event stream: every state change, to every subscriber, with a bounded history.
+
+Ids: a process numbers its events consecutively from its epoch, the microseconds of Unix time
+when its bus was made, so the ids of a process that starts later are all larger than any id of
+an earlier one (as long as a process publishes fewer than a million events a second on average
+and the wall clock does not step back across a restart), and an id tells whether it is one of
+this process's.
 
 `EventBus.publish` never blocks the broker: each subscriber has a bounded queue, and one that
-falls that far behind loses its oldest events; `Subscription.dropped` counts them so the
-stream can tell the client (an SSE ``lagged`` event). Events are numbered in order.
+falls that far behind loses its oldest events (`Subscription.dropped` counts them; a reader
+sees the gap in the ids). The bus also keeps the last `replay_size` events, so that a reader
+that reconnects with the id of the last event it saw gets the ones after it (`subscribe`).
 """
 
 from __future__ import annotations
 
 import asyncio
-import itertools
 import time
+from collections import deque
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Literal
 
 
 @dataclass(frozen=True, slots=True)
@@ -24,10 +31,25 @@ class Event:
     data: Any = None
 
 
+@dataclass(frozen=True, slots=True)
+class Missed:
+    """Why a subscription cannot replay what came after the id it was given: the id is older
+    than the history (`dropped` events are gone) or not one of this process's (``None``)."""
+
+    reason: Literal["too_old", "unknown_id"]
+    dropped: int | None
+
+
 class Subscription:
-    def __init__(self, size: int) -> None:
+    """What one reader is sent: `replay` (the kept events after its id), then the live ones
+    from a queue of at most `size` events that drops its oldest when full."""
+
+    def __init__(self, size: int, *, position: int) -> None:
         self.queue: asyncio.Queue[Event] = asyncio.Queue(size)
         self.dropped = 0
+        self.position = position  # the id the live events follow (the last replayed or skipped)
+        self.replay: list[Event] = []
+        self.missed: Missed | None = None
 
     def offer(self, event: Event) -> None:
         if self.queue.full():
@@ -40,20 +62,46 @@ class Subscription:
 
 
 class EventBus:
-    def __init__(self, *, queue_size: int = 1000) -> None:
+    def __init__(self, *, queue_size: int = 1000, replay_size: int = 10_000) -> None:
         self._queue_size = queue_size
         self._subscriptions: set[Subscription] = set()
-        self._ids = itertools.count(1)
+        self.epoch = time.time_ns() // 1000  # the first id of this process
+        self._last = self.epoch - 1
+        self._history: deque[Event] = deque(maxlen=replay_size)
+
+    @property
+    def last_id(self) -> int:
+        """The id of the last event published (``epoch - 1`` before the first)."""
+        return self._last
 
     def publish(self, kind: str, data: Any) -> Event:
-        event = Event(next(self._ids), kind, time.time(), data)
+        self._last += 1
+        event = Event(self._last, kind, time.time(), data)
+        self._history.append(event)
         for subscription in self._subscriptions:
             subscription.offer(event)
         return event
 
+    def since(self, last_id: int) -> list[Event] | Missed:
+        """The kept events after `last_id`, or why they are not all kept."""
+        if not self.epoch - 1 <= last_id <= self._last:
+            return Missed("unknown_id", None)
+        oldest = self._history[0].id if self._history else self._last + 1
+        if last_id < oldest - 1:
+            return Missed("too_old", self._last - last_id)
+        return list(self._history)[len(self._history) - (self._last - last_id) :]
+
     @asynccontextmanager
-    async def subscribe(self) -> AsyncIterator[Subscription]:
-        subscription = Subscription(self._queue_size)
+    async def subscribe(self, *, last_id: int | None = None) -> AsyncIterator[Subscription]:
+        """A subscription to the events after `last_id` (default: after the last published).
+        Its replay and its queue are taken together, so nothing is missed or sent twice."""
+        subscription = Subscription(self._queue_size, position=self._last)
+        if last_id is not None:
+            kept = self.since(last_id)
+            if isinstance(kept, Missed):
+                subscription.missed = kept
+            else:
+                subscription.replay = kept
         self._subscriptions.add(subscription)
         try:
             yield subscription
