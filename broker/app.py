@@ -62,7 +62,8 @@ def create_app(
             pool_timeout_s=database.pool_timeout_s,
         )
         sessionmaker = create_sessionmaker(db)
-        bus = EventBus()
+        events = settings.events
+        bus = EventBus(queue_size=events.queue_size, replay_size=events.replay_size)
         live = store or (
             RedisStore(settings.live.redis_url, prefix=settings.live.redis_prefix)
             if settings.live.redis_url
