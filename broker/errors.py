@@ -21,11 +21,16 @@ Two layers, one style each:
 
 from __future__ import annotations
 
+from typing import Any
+
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
+from pydantic import BaseModel, Field
 from sqlalchemy import exc as sa
 from starlette.exceptions import HTTPException as StarletteHTTPException
+from starlette.routing import Match
+from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from broker.auth.exceptions import AuthError
 from broker.core import errors as domain
@@ -88,7 +93,105 @@ def error_body(code: str, message: str, **extra: object) -> dict[str, object]:
     return {"error": {"code": code, "message": message, **extra}}
 
 
+class FieldError(BaseModel):
+    loc: list[str]
+    field: str
+    message: str
+
+
+class ErrorDetail(BaseModel):
+    code: str = Field(description="stable, machine-readable: branch on it")
+    message: str = Field(description="for people; wording may change")
+    state: str | None = Field(default=None, description="with illegal_transition only")
+    fields: list[FieldError] | None = Field(default=None, description="with invalid_request")
+
+
+class ErrorOut(BaseModel):
+    """Every error answer of the API."""
+
+    error: ErrorDetail
+
+
+def _error(description: str) -> dict[str, Any]:
+    return {"model": ErrorOut, "description": description}
+
+
+# the answers every route of the API may give besides its own success (the OpenAPI document
+# lists them, so that a generated client knows them)
+ERROR_RESPONSES: dict[int | str, dict[str, Any]] = {
+    401: _error("no, malformed, unknown or revoked token"),
+    403: _error("the token's role or robot may not do this"),
+    404: _error("an unknown ride, robot or elevator"),
+    409: _error("the request contradicts the current state"),
+    413: _error("the body is over 64 KiB"),
+    422: _error("a body, path or query value that does not validate"),
+    503: _error("the database is busy or unreachable (Retry-After)"),
+}
+MAX_BODY_BYTES = 64 * 1024
+
+
+class BodyLimit:
+    """ASGI middleware: a request body over `MAX_BODY_BYTES` is answered 413, read no further
+    (by its Content-Length, or as it arrives when it has none)."""
+
+    def __init__(self, app: ASGIApp) -> None:
+        self.app = app
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] != "http":
+            await self.app(scope, receive, send)
+            return
+        length = dict(scope["headers"]).get(b"content-length")
+        if length is not None:
+            if not length.isdigit() or int(length) > MAX_BODY_BYTES:
+                await _too_large(send)
+                return
+            await self.app(scope, receive, send)  # the server reads no more than it says
+            return
+        if scope["method"] in ("GET", "HEAD", "OPTIONS", "DELETE"):
+            # no body expected: the original receive (the event stream reaches its transport)
+            await self.app(scope, receive, send)
+            return
+        seen = 0
+
+        async def limited() -> Message:
+            nonlocal seen
+            message = await receive()
+            seen += len(message.get("body", b""))
+            if seen > MAX_BODY_BYTES:
+                raise _BodyTooLarge
+            return message
+
+        try:
+            await self.app(scope, limited, send)
+        except _BodyTooLarge:
+            await _too_large(send)
+
+
+class _BodyTooLarge(Exception):
+    pass
+
+
+async def _too_large(send: Send) -> None:
+    body = error_body("payload_too_large", f"the body is over {MAX_BODY_BYTES} bytes")
+    response = JSONResponse(body, 413)
+    await send({"type": "http.response.start", "status": 413, "headers": response.raw_headers})
+    await send({"type": "http.response.body", "body": response.body})
+
+
+def _allowed_methods(request: Request) -> list[str]:
+    """Every method some route of the app has for this path (for 405's ``Allow``)."""
+    methods: set[str] = set()
+    for route in request.app.router.routes:
+        match, _ = route.matches({**request.scope, "method": "GET"})
+        if match is not Match.NONE:
+            methods.update(getattr(route, "methods", None) or ())
+    return sorted(methods)
+
+
 def install(app: FastAPI) -> None:
+    app.add_middleware(BodyLimit)
+
     @app.exception_handler(AuthError)
     async def _auth(_: Request, exc: AuthError) -> JSONResponse:
         code = "unauthorized" if exc.status_code == 401 else "forbidden"
@@ -137,7 +240,15 @@ def install(app: FastAPI) -> None:
         return JSONResponse(error_body("invalid_request", summary, fields=fields), 422)
 
     @app.exception_handler(StarletteHTTPException)
-    async def _http(_: Request, exc: StarletteHTTPException) -> JSONResponse:
+    async def _http(request: Request, exc: StarletteHTTPException) -> JSONResponse:
+        if exc.status_code == 400 and "parsing the body" in str(exc.detail):
+            # a body that is not JSON at all (invalid UTF-8, nested past the parser's depth)
+            fields = [{"loc": ["body"], "field": "body", "message": "not valid JSON"}]
+            body = error_body("invalid_request", "body: not valid JSON", fields=fields)
+            return JSONResponse(body, 422)
+        headers = dict(exc.headers or {})
+        if exc.status_code == 405:
+            headers["Allow"] = ", ".join(_allowed_methods(request))
         return JSONResponse(
-            error_body("http_error", str(exc.detail)), exc.status_code, headers=exc.headers
+            error_body("http_error", str(exc.detail)), exc.status_code, headers=headers
         )

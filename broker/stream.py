@@ -31,11 +31,12 @@ from broker.auth.dependencies import require_robot_or_operator
 from broker.auth.service import Principal
 from broker.elevators.schemas import ElevatorOut
 from broker.engine import Engine
+from broker.errors import ERROR_RESPONSES
 from broker.events import Event, EventBus, Missed
 from broker.rides.schemas import RideOut
 from broker.state import get_bus, get_engine
 
-router = APIRouter(tags=["events"])
+router = APIRouter(tags=["events"], responses=ERROR_RESPONSES)
 KINDS = ("ride", "elevator")
 SEND_BUFFER = 32 * 1024  # bytes the socket (the kernel doubles it) and the transport may hold
 

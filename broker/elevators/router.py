@@ -7,15 +7,17 @@ from typing import Annotated
 from fastapi import APIRouter, Depends
 from sqlalchemy.ext.asyncio import AsyncSession
 
+from broker.api_types import ElevatorIdPath
 from broker.auth.dependencies import get_session, require_operator, require_robot_or_operator
 from broker.auth.service import Principal
 from broker.elevators.schemas import ElevatorOut, ModeIn, QueueOut, StopOut
 from broker.elevators.service import save_mode
 from broker.engine import Engine
+from broker.errors import ERROR_RESPONSES
 from broker.rides.schemas import RideOut
 from broker.state import get_engine
 
-router = APIRouter(prefix="/elevators", tags=["elevators"])
+router = APIRouter(prefix="/elevators", tags=["elevators"], responses=ERROR_RESPONSES)
 
 Session = Annotated[AsyncSession, Depends(get_session)]
 Broker = Annotated[Engine, Depends(get_engine)]
@@ -28,13 +30,13 @@ async def list_elevators(engine: Broker, _: Anyone) -> list[ElevatorOut]:
 
 
 @router.get("/{elevator_id}", response_model=ElevatorOut)
-async def get_elevator(elevator_id: str, engine: Broker, _: Anyone) -> ElevatorOut:
+async def get_elevator(elevator_id: ElevatorIdPath, engine: Broker, _: Anyone) -> ElevatorOut:
     return ElevatorOut.of(engine.car(elevator_id))
 
 
 @router.get("/{elevator_id}/queue", response_model=QueueOut)
 async def get_queue(
-    elevator_id: str,
+    elevator_id: ElevatorIdPath,
     engine: Broker,
     _: Annotated[Principal, Depends(require_operator("viewer"))],
 ) -> QueueOut:
@@ -52,7 +54,7 @@ async def get_queue(
 
 @router.put("/{elevator_id}/mode", response_model=ElevatorOut)
 async def set_mode(
-    elevator_id: str,
+    elevator_id: ElevatorIdPath,
     body: ModeIn,
     session: Session,
     engine: Broker,

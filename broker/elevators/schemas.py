@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from pydantic import BaseModel, ConfigDict, Field
 
+from broker.api_types import Reason
 from broker.core.car import Mode
 from broker.rides.schemas import RideOut
 from broker.snapshots import CarSnapshot
@@ -13,7 +14,7 @@ class ModeIn(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
     mode: Mode
-    reason: str = Field(default="", max_length=300)
+    reason: Reason = ""
 
 
 class FloorEstimateOut(BaseModel):

@@ -7,18 +7,19 @@ from typing import Annotated
 from fastapi import APIRouter, Depends, Query, Response, status
 from sqlalchemy.ext.asyncio import AsyncSession
 
+from broker.api_types import ElevatorIdQuery, MaxOffset, RideIdPath, RobotIdQuery
 from broker.auth.dependencies import get_session, require_robot_or_operator
 from broker.auth.exceptions import Forbidden
 from broker.auth.service import Principal, authorize_robot
 from broker.core.ride import Ride, RideState
 from broker.engine import Engine
-from broker.errors import InvalidInput, NotFound
+from broker.errors import ERROR_RESPONSES, InvalidInput, NotFound
 from broker.rides import service
 from broker.rides.schemas import CancelIn, ObservationIn, ProgressIn, RideCreate, RideOut
 from broker.robots.service import registered_robot
 from broker.state import get_engine
 
-router = APIRouter(prefix="/rides", tags=["rides"])
+router = APIRouter(prefix="/rides", tags=["rides"], responses=ERROR_RESPONSES)
 
 Session = Annotated[AsyncSession, Depends(get_session)]
 Broker = Annotated[Engine, Depends(get_engine)]
@@ -69,12 +70,12 @@ async def create_ride(
 async def list_rides(
     session: Session,
     principal: Viewer,
-    robot_id: str | None = None,
-    elevator_id: str | None = None,
-    state: Annotated[list[RideState] | None, Query()] = None,
+    robot_id: RobotIdQuery = None,
+    elevator_id: ElevatorIdQuery = None,
+    state: Annotated[list[RideState] | None, Query(max_length=len(RideState))] = None,
     active: bool | None = None,
     limit: Annotated[int, Query(ge=1, le=1000)] = 100,
-    offset: Annotated[int, Query(ge=0)] = 0,
+    offset: Annotated[int, Query(ge=0, le=MaxOffset)] = 0,
 ) -> list[RideOut]:
     if principal.is_robot:
         authorize_robot(principal, robot_id=robot_id or principal.subject, operator_role="viewer")
@@ -92,12 +93,14 @@ async def list_rides(
 
 
 @router.get("/{ride_id}", response_model=RideOut)
-async def get_ride(ride_id: str, engine: Broker, principal: Viewer) -> RideOut:
+async def get_ride(ride_id: RideIdPath, engine: Broker, principal: Viewer) -> RideOut:
     return RideOut.of(await _ride(engine, ride_id, principal), history=True)
 
 
 @router.post("/{ride_id}/cancel", response_model=RideOut)
-async def cancel_ride(ride_id: str, body: CancelIn, engine: Broker, principal: Operator) -> RideOut:
+async def cancel_ride(
+    ride_id: RideIdPath, body: CancelIn, engine: Broker, principal: Viewer
+) -> RideOut:
     await _ride(engine, ride_id, principal)
     if not principal.is_robot and not principal.allows("operator"):
         raise Forbidden("role 'operator' or higher needed")
@@ -107,7 +110,7 @@ async def cancel_ride(ride_id: str, body: CancelIn, engine: Broker, principal: O
 
 @router.post("/{ride_id}/progress", response_model=RideOut)
 async def report_progress(
-    ride_id: str, body: ProgressIn, engine: Broker, principal: Viewer
+    ride_id: RideIdPath, body: ProgressIn, engine: Broker, principal: Viewer
 ) -> RideOut:
     _robot_only(principal, await _ride(engine, ride_id, principal))
     return RideOut.of(
@@ -117,7 +120,7 @@ async def report_progress(
 
 @router.post("/{ride_id}/observations", response_model=RideOut)
 async def report_observation(
-    ride_id: str, body: ObservationIn, engine: Broker, principal: Viewer
+    ride_id: RideIdPath, body: ObservationIn, engine: Broker, principal: Viewer
 ) -> RideOut:
     _robot_only(principal, await _ride(engine, ride_id, principal))
     return RideOut.of(

@@ -3,15 +3,14 @@
 from __future__ import annotations
 
 from datetime import datetime
-from typing import Annotated, Any
+from typing import Any
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, StrictBool, StrictInt
 
+from broker.api_types import ClientRequestId, Floor, Reason, RobotId, StrictFloat
 from broker.core.inputs import Observation, Progress
 from broker.core.ride import Instruction, Ride, RideState, instruction
 from broker.rides.service import to_datetime
-
-Floor = Annotated[str, Field(min_length=1, max_length=64, examples=["2"])]
 
 
 class _In(BaseModel):
@@ -19,30 +18,27 @@ class _In(BaseModel):
 
 
 class RideCreate(_In):
-    client_request_id: str = Field(
-        min_length=1,
-        max_length=128,
+    client_request_id: ClientRequestId = Field(
         description="chosen by the client; sending the same id again returns the same ride",
     )
     origin: Floor
     destination: Floor
-    robot_id: str | None = Field(
+    robot_id: RobotId | None = Field(
         default=None,
-        max_length=64,
         description="the robot to ride; a robot may leave it out (or name itself), "
         "an operator must give it",
     )
-    priority: int = Field(default=0, ge=0, le=100)
-    footprint_m2: float | None = Field(
+    priority: StrictInt = Field(default=0, ge=0, le=100)
+    footprint_m2: StrictFloat | None = Field(
         default=None, gt=0, le=10, description="default: the robot's registered footprint"
     )
-    at_hall: bool = Field(
+    at_hall: StrictBool = Field(
         default=False, description="the robot already faces the car's door on the origin floor"
     )
 
 
 class CancelIn(_In):
-    reason: str = Field(default="cancelled", max_length=300)
+    reason: Reason = "cancelled"
 
 
 class ProgressIn(_In):
@@ -51,9 +47,8 @@ class ProgressIn(_In):
 
 class ObservationIn(_In):
     observation: Observation
-    value: float | None = Field(
+    value: StrictFloat | None = Field(
         default=None,
-        allow_inf_nan=False,
         ge=-500,
         le=500,
         description="metres, for displacement",

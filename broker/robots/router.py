@@ -9,12 +9,13 @@ from fastapi import APIRouter, Depends, status
 from sqlalchemy import select
 from sqlalchemy.ext.asyncio import AsyncSession
 
+from broker.api_types import RobotIdPath
 from broker.audit.service import record
 from broker.auth.dependencies import get_session, require_operator, require_robot_or_operator
 from broker.auth.service import Principal, authorize_robot, create_robot_credential
 from broker.db import utcnow
 from broker.engine import Engine
-from broker.errors import Conflict
+from broker.errors import ERROR_RESPONSES, Conflict
 from broker.rides.schemas import RideOut
 from broker.rides.service import to_datetime
 from broker.robots.models import RobotRow
@@ -22,7 +23,7 @@ from broker.robots.schemas import HeartbeatOut, RobotCreate, RobotCreated, Robot
 from broker.robots.service import registered_robot
 from broker.state import get_engine
 
-router = APIRouter(prefix="/robots", tags=["robots"])
+router = APIRouter(prefix="/robots", tags=["robots"], responses=ERROR_RESPONSES)
 
 Session = Annotated[AsyncSession, Depends(get_session)]
 Broker = Annotated[Engine, Depends(get_engine)]
@@ -79,7 +80,7 @@ async def list_robots(
 
 @router.get("/{robot_id}", response_model=RobotOut)
 async def get_robot(
-    robot_id: str,
+    robot_id: RobotIdPath,
     session: Session,
     engine: Broker,
     principal: Annotated[Principal, Depends(require_robot_or_operator("viewer"))],
@@ -90,7 +91,7 @@ async def get_robot(
 
 @router.post("/{robot_id}/heartbeat", response_model=HeartbeatOut)
 async def heartbeat(
-    robot_id: str,
+    robot_id: RobotIdPath,
     session: Session,
     engine: Broker,
     principal: Annotated[Principal, Depends(require_robot_or_operator("admin"))],

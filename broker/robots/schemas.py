@@ -6,16 +6,16 @@ from datetime import datetime
 
 from pydantic import BaseModel, ConfigDict, Field
 
+from broker.api_types import DisplayName, RobotId, StrictFloat
 from broker.rides.schemas import RideOut
-from broker.robots.models import ROBOT_ID_PATTERN
 
 
 class RobotCreate(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
-    id: str = Field(pattern=ROBOT_ID_PATTERN)
-    name: str | None = Field(default=None, max_length=200)
-    footprint_m2: float = Field(default=0.5, gt=0, le=10, description="floor area in a car")
+    id: RobotId
+    name: DisplayName | None = None
+    footprint_m2: StrictFloat = Field(default=0.5, gt=0, le=10, description="floor area in a car")
 
 
 class RobotOut(BaseModel):
