@@ -3,16 +3,28 @@
 Only rides whose robot waits in the hall are given a car (a car never waits for a robot that
 is not there). Each is offered, in rank order, to every car that may take new rides and serves
 both its floors; the car whose plan grows least with it (`planner.insert_ride`) gets it.
+
+Every input calls `assign`, so its work must not grow with the queue when nothing changed.
+`AssignMemo` remembers the insertions that failed: a car's *version* changes whenever anything
+its insertions depend on changes (its plan, phase, start floor, riders aboard, promises,
+profile), and a failed (ride, car) pair is not searched again until that car's version moved
+on. This is exact: with the same car state a search fails again, and later too (time only
+takes slack from promises), so only the searches that would fail anyway are skipped. A ride
+that failed on every car it may take is skipped in O(1) until some car changes. Of the rides
+still worth a search, at most `DispatchConfig.assign_tries` are searched per input, in rank
+order (the first always): the rest wait for the next input (the clock ticks every 0.2 s). A
+ride larger than the empty car is ruled out without a search and costs no try.
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 from broker.core import stops
 from broker.core.car import Car, Phase
 from broker.core.config import DispatchConfig, Policy
-from broker.core.planner import Insertion, Load, insert_ride
+from broker.core.planner import Insertion, Load, fits, insert_ride
 from broker.core.ride import Ride, RideEvent, RideState
 
 if TYPE_CHECKING:
@@ -30,52 +42,157 @@ def rank(config: DispatchConfig, ride: Ride, now: float) -> tuple[float, float]:
     return (-effective, ride.requested_at)
 
 
+@dataclass(slots=True)
+class AssignMemo:
+    """What `assign` keeps between inputs: the cars' versions and the insertions that failed."""
+
+    versions: dict[str, tuple[tuple[object, ...], int]] = field(default_factory=dict)
+    failed: dict[str, dict[str, int]] = field(default_factory=dict)  # ride -> car -> version
+    ruled_out: dict[str, int] = field(default_factory=dict)  # ride -> generation
+    generation: int = 0  # moves on whenever a car's version or the assignable cars change
+    assignable: frozenset[str] = frozenset()
+    now: float = float("-inf")  # the latest assign's time
+    searches: int = 0  # insertion searches made (`planner.insert_ride` calls), in all
+
+    def version(self, car_id: str, key: tuple[object, ...]) -> int:
+        known = self.versions.get(car_id)
+        if known is not None and known[0] == key:
+            return known[1]
+        number = 0 if known is None else known[1] + 1
+        self.versions[car_id] = (key, number)
+        self.generation += 1
+        return number
+
+    def forget(self, ride_id: str) -> None:
+        self.failed.pop(ride_id, None)
+        self.ruled_out.pop(ride_id, None)
+
+    def reset(self) -> None:
+        """Time went back: a failure may not hold any more."""
+        self.failed.clear()
+        self.ruled_out.clear()
+        self.generation += 1
+
+
+@dataclass(frozen=True, slots=True)
+class Context:
+    """One car's side of every insertion in this input, and its version."""
+
+    start: str
+    locked: int
+    aboard: dict[str, float]
+    in_plan: dict[str, float]
+    version: int
+
+
+def context(t: Turn, car: Car, aboard: dict[str, float]) -> Context:
+    in_plan = {rid: t.rides[rid].footprint_m2 for rid in car.ride_ids() if rid in t.rides}
+    at_stop = car.phase is Phase.at_stop and car.plan
+    start = (car.plan[0].floor if at_stop else car.floor.value) or car.spec.floors[0]
+    locked = 1 if car.phase is not Phase.idle else 0
+    key = (tuple(car.plan), start, locked, aboard, in_plan, dict(car.promised), car.profile)
+    return Context(start, locked, aboard, in_plan, t.fleet.memo.version(car.id, key))
+
+
 def assign(t: Turn) -> None:
     """Give every waiting ride whose robot is in the hall the car that finishes it first."""
-    waiting = [r for r in t.rides.values() if r.state is RideState.queued and r.robot_at_hall]
-    for ride in sorted(waiting, key=lambda r: rank(t.config, r, t.now)):
+    memo, avoid = t.fleet.memo, t.fleet.avoid
+    if t.now < memo.now:
+        memo.reset()
+    memo.now = t.now
+    aboard: dict[str, dict[str, float]] = {car_id: {} for car_id in t.cars}
+    waiting = []
+    for r in t.rides.values():
+        if r.state is RideState.queued and r.robot_at_hall:
+            waiting.append(r)
+        elif r.state in ABOARD and r.elevator_id in aboard:
+            aboard[r.elevator_id][r.id] = r.footprint_m2
+    if not waiting:
+        return
+    contexts = {c.id: context(t, c, aboard[c.id]) for c in t.cars.values() if c.assignable}
+    if frozenset(contexts) != memo.assignable:
+        memo.assignable = frozenset(contexts)
+        memo.generation += 1
+
+    def key(r: Ride) -> tuple[float, float]:
+        return rank(t.config, r, t.now)
+
+    def settled(r: Ride) -> bool:  # failed on every car it may take, none changed since
+        return memo.ruled_out.get(r.id) == memo.generation and r.id not in avoid
+
+    order = sorted((r for r in waiting if not settled(r)), key=key)
+    everything = False  # `order` holds every waiting ride from here on
+    tries, i = 0, 0
+    while i < len(order) and tries < max(1, t.config.assign_tries):
+        ride = order[i]
+        i += 1
+        if settled(ride):
+            continue
         best: tuple[Car, Insertion] | None = None
-        avoid_car, avoid_until = t.fleet.avoid.get(ride.id, ("", 0.0))
+        avoid_car, avoid_until = avoid.get(ride.id, ("", 0.0))
+        failed = memo.failed.get(ride.id, {})
+        tried = False
         for car in t.cars.values():
-            if not (car.assignable and car.serves(ride.origin, ride.destination)):
+            ctx = contexts.get(car.id)
+            if ctx is None or not car.serves(ride.origin, ride.destination):
                 continue
-            if car.id == avoid_car and t.now < avoid_until:
+            if (car.id == avoid_car and t.now < avoid_until) or failed.get(car.id) == ctx.version:
                 continue
-            found = insertion(t, car, ride)
-            if found is not None and (best is None or found.cost_s < best[1].cost_s):
+            found = None
+            if fits(car.profile, {ride.id: ride.footprint_m2}):  # else no plan can take it
+                tried = True
+                found = _insert(t, car, ride, ctx)
+            if found is None:
+                memo.failed.setdefault(ride.id, failed)[car.id] = ctx.version
+            elif best is None or found.cost_s < best[1].cost_s:
                 best = (car, found)
+        tries += tried
         if best is None:
+            memo.ruled_out[ride.id] = memo.generation
             continue
         car, found = best
-        car.plan = found.plan
-        car.promised[ride.id] = t.now + found.completion_s
-        t.event(
-            ride,
-            RideEvent.assign,
-            cause=f"{car.id} expects to finish it in {found.completion_s:.0f} s",
-            detail={"eta_s": round(found.completion_s, 1)},
-            elevator_id=car.id,
-        )
-        if car.phase is Phase.at_stop and ride.id in car.plan[0].pickups:
-            stops.board_pickups(t, car)  # it joins the stop in progress
+        memo.forget(ride.id)
+        give(t, car, ride, found)
+        contexts[car.id] = context(t, car, aboard[car.id])
+        if not everything:  # rides skipped above may fit the changed car: consider them all
+            everything = True
+            rest = sorted(waiting, key=key)
+            order, i = rest[next(k for k, r in enumerate(rest) if r is ride) + 1 :], 0
+
+
+def give(t: Turn, car: Car, ride: Ride, found: Insertion) -> None:
+    car.plan = found.plan
+    car.promised[ride.id] = t.now + found.completion_s
+    t.event(
+        ride,
+        RideEvent.assign,
+        cause=f"{car.id} expects to finish it in {found.completion_s:.0f} s",
+        detail={"eta_s": round(found.completion_s, 1)},
+        elevator_id=car.id,
+    )
+    if car.phase is Phase.at_stop and ride.id in car.plan[0].pickups:
+        stops.board_pickups(t, car)  # it joins the stop in progress
 
 
 def insertion(t: Turn, car: Car, ride: Ride) -> Insertion | None:
     """The cheapest way to add the ride to the car's plan, or None if it does not fit."""
     aboard = {r.id: r.footprint_m2 for r in t.riders(car, states=ABOARD)}
-    in_plan = {rid: t.rides[rid].footprint_m2 for rid in car.ride_ids() if rid in t.rides}
-    start = car.plan[0].floor if car.phase is Phase.at_stop and car.plan else car.floor.value
+    return _insert(t, car, ride, context(t, car, aboard))
+
+
+def _insert(t: Turn, car: Car, ride: Ride, ctx: Context) -> Insertion | None:
+    t.fleet.memo.searches += 1
     return insert_ride(
         car.profile,
-        start_floor=start or car.spec.floors[0],
+        start_floor=ctx.start,
         plan=car.plan,
-        aboard=Load(aboard),
-        footprints={**in_plan, ride.id: ride.footprint_m2},
+        aboard=Load(ctx.aboard),
+        footprints={**ctx.in_plan, ride.id: ride.footprint_m2},
         ride_id=ride.id,
         origin=ride.origin,
         destination=ride.destination,
         policy=t.config.policy,
         promised={rid: at - t.now for rid, at in car.promised.items()},
         max_delay_s=t.config.max_delay_s,
-        locked=1 if car.phase is not Phase.idle else 0,
+        locked=ctx.locked,
     )

@@ -28,3 +28,4 @@ class DispatchConfig:
     repress_s: float = 10.0  # press the awaited floor again while the car has not come
     crowded_avoid_s: float = 60.0  # a ride that found a car crowded is not given it again soon
     transfer_s: float = 8.0
+    assign_tries: int = 16  # waiting rides searched per input, in rank order; more wait a tick

@@ -75,6 +75,11 @@ class Dispatcher:
         """Robot -> when its lease expires."""
         return self._fleet.leases
 
+    @property
+    def insertion_searches(self) -> int:
+        """How many insertion searches (`planner.insert_ride`) assignment made so far."""
+        return self._fleet.memo.searches
+
     def _turn(self, now: float) -> Turn:
         return Turn(self._fleet, now)
 

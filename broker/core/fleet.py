@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from broker.core import stops
+from broker.core.assignment import AssignMemo
 from broker.core.car import Car, Phase
 from broker.core.config import DispatchConfig
 from broker.core.effects import CarChanged, Outbox, RideChanged
@@ -31,6 +32,7 @@ class Fleet:
     by_request: dict[tuple[str, str], str] = field(default_factory=dict)  # -> ride
     called_at: dict[str, float] = field(default_factory=dict)  # ride -> origin pressed at
     avoid: dict[str, tuple[str, float]] = field(default_factory=dict)  # ride -> (car, until)
+    memo: AssignMemo = field(default_factory=lambda: AssignMemo())  # failed insertions
 
 
 @dataclass(slots=True)
@@ -96,6 +98,7 @@ class Turn:
         fleet.by_request.pop((ride.robot_id, ride.client_request_id), None)
         fleet.called_at.pop(ride.id, None)
         fleet.avoid.pop(ride.id, None)
+        fleet.memo.forget(ride.id)
         car = self.cars.get(ride.elevator_id or "")
         if car is not None:
             self.drop_from_car(car, ride.id)

@@ -1,0 +1,77 @@
+"""The work of one input with many rides waiting at the hall: counted insertion searches
+(`Dispatcher.insertion_searches`), never timed."""
+
+from __future__ import annotations
+
+from broker.core.ride import RideState
+
+from .conftest import make_dispatcher, make_site
+
+WAITING = 1000
+TRIES = 16  # DispatchConfig.assign_tries
+
+
+def ask(d, robot: str, *, now: float, footprint: float = 0.3, priority: int = 0):
+    ride, _ = d.request(
+        robot_id=robot, client_request_id="c", origin="0", destination="3",
+        footprint_m2=footprint, priority=priority, at_hall=True, now=now,
+    )  # fmt: skip
+    return ride
+
+
+def stuck_car_with_queue():
+    """One car called for a ride that is now later than its promise allows (the car never
+    came): no plan can take another ride without breaking that bound, so every new ride
+    fails its search and waits at the hall."""
+    d = make_dispatcher(make_site(cars=1, robots=2), max_delay_s=5.0, lease_ttl_s=1e4)
+    late = ask(d, "late", now=1.0)
+    assert d.rides[late.id].state is RideState.car_called
+    promised = d.cars["C0"].promised[late.id]
+    now = promised + 10.0  # past promise + max_delay_s
+    for i in range(WAITING):
+        ask(d, f"w{i:04}", now=now)
+    queued = [r for r in d.rides.values() if r.state is RideState.queued]
+    assert len(queued) == WAITING
+    return d, late, now
+
+
+def test_nothing_changed_costs_no_search_whatever_the_queue():
+    d, _, now = stuck_car_with_queue()
+    before = d.insertion_searches
+    for k in range(5):
+        d.tick(now=now + 0.2 * (k + 1))
+    assert d.insertion_searches == before  # every waiting ride failed on this car as it is
+    ask(d, "one-more", now=now + 2.0)
+    assert d.insertion_searches == before + 1  # only the new ride is searched
+    assert d.rides[next(reversed(d.rides))].state is RideState.queued
+
+
+def test_a_changed_plan_costs_at_most_the_bound_in_rank_order():
+    d, late, now = stuck_car_with_queue()
+    ranked = [r.id for r in d.waiting(now=now)]
+    d.cancel(ride_id=late.id, actor="op", now=now + 0.1, reason="test")  # the car is free
+    before = d.insertion_searches
+    d.tick(now=now + 0.2)
+    assert 1 <= d.insertion_searches - before <= TRIES
+    given = [rid for rid in ranked if d.rides[rid].state is not RideState.queued]
+    assert given and given == ranked[: len(given)]  # the best ranked first, nobody skipped
+    before = d.insertion_searches
+    d.tick(now=now + 0.4)
+    assert d.insertion_searches - before <= TRIES
+
+
+def test_a_ride_that_fits_no_car_is_never_searched_and_takes_no_try():
+    d = make_dispatcher(make_site(cars=1, robots=2, area=2.0))
+    for i in range(50):
+        ask(d, f"big{i}", now=1.0 + i * 1e-3, footprint=2.5)  # larger than the car
+    assert d.insertion_searches == 0
+    fits = ask(d, "small", now=2.0)
+    assert d.rides[fits.id].state is not RideState.queued  # not kept waiting behind them
+    assert d.insertion_searches == 1
+
+
+def test_time_going_back_forgets_the_failures():
+    d, _, now = stuck_car_with_queue()
+    before = d.insertion_searches
+    d.tick(now=now - 100.0)  # an earlier time: the late ride may still be within its bound
+    assert d.insertion_searches > before
