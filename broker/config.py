@@ -93,6 +93,12 @@ class DispatchSettings(_Group):
     transfer_s: float = Field(
         default=8.0, gt=0, description="planning time for a robot to drive in or out"
     )
+    assign_tries: int = Field(
+        default=16, ge=1, le=1000, description="waiting rides searched for a car per input"
+    )
+    max_plan_rides: int = Field(
+        default=16, ge=1, le=200, description="rides a car's plan holds; the rest wait queued"
+    )
 
 
 class HoldSettings(_Group):
@@ -176,6 +182,8 @@ def dispatch_config(settings: Settings) -> DispatchConfig:
         repress_s=d.repress_s,
         crowded_avoid_s=d.crowded_avoid_s,
         transfer_s=d.transfer_s,
+        assign_tries=d.assign_tries,
+        max_plan_rides=d.max_plan_rides,
     )
 
 

@@ -139,7 +139,8 @@ def assign(t: Turn) -> None:
             if (car.id == avoid_car and t.now < avoid_until) or failed.get(car.id) == ctx.version:
                 continue
             found = None
-            if fits(car.profile, {ride.id: ride.footprint_m2}):  # else no plan can take it
+            room = len(ctx.in_plan) < t.config.max_plan_rides  # the planning horizon
+            if room and fits(car.profile, {ride.id: ride.footprint_m2}):  # else no plan can
                 tried = True
                 found = _insert(t, car, ride, ctx)
             if found is None:

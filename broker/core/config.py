@@ -29,3 +29,7 @@ class DispatchConfig:
     crowded_avoid_s: float = 60.0  # a ride that found a car crowded is not given it again soon
     transfer_s: float = 8.0
     assign_tries: int = 16  # waiting rides searched per input, in rank order; more wait a tick
+    # the planning horizon: a car's plan holds at most this many rides; the others wait in the
+    # queue (the insertion search is cubic in the plan's length, and a plan hours deep promises
+    # nothing anyway)
+    max_plan_rides: int = 16

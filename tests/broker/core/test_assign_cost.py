@@ -75,3 +75,19 @@ def test_time_going_back_forgets_the_failures():
     before = d.insertion_searches
     d.tick(now=now - 100.0)  # an earlier time: the late ride may still be within its bound
     assert d.insertion_searches > before
+
+
+def test_a_plan_holds_at_most_the_horizon_and_the_rest_wait_in_rank_order():
+    d = make_dispatcher(make_site(cars=1, robots=2), max_plan_rides=3, lease_ttl_s=1e4)
+    rides = [ask(d, f"r{i}", now=1.0 + i) for i in range(6)]
+    planned = [r for r in rides if d.rides[r.id].elevator_id is not None]
+    assert [r.id for r in planned] == [r.id for r in rides[:3]]  # first come, first planned
+    assert all(d.rides[r.id].state is RideState.queued for r in rides[3:])
+    before = d.insertion_searches
+    for k in range(5):  # the full plan costs the waiting rides no search
+        d.tick(now=10.0 + k)
+    assert d.insertion_searches == before
+    d.cancel(ride_id=rides[0].id, actor="op", now=20.0, reason="test")  # room for one more
+    d.tick(now=20.2)
+    assert d.rides[rides[3].id].elevator_id is not None
+    assert all(d.rides[r.id].state is RideState.queued for r in rides[4:])
