@@ -22,7 +22,7 @@ How a ride goes (paper Tables 2 and 3, with a broker in the middle):
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import replace
 
 from broker.core import assignment, modes, stops
@@ -44,6 +44,7 @@ from broker.core.errors import (
 from broker.core.fleet import Fleet, Turn
 from broker.core.floors import Displacement, Feedback, Sighting
 from broker.core.inputs import DoorState, Health, Observation, Progress
+from broker.core.learnt import StoredModel, restore_cars
 from broker.core.planner import Stop
 from broker.core.ride import Ride, RideEvent, RideState, new_ride
 from site_model import Site
@@ -344,6 +345,12 @@ class Dispatcher:
                 car.plan = stops.merge(car.plan, Stop(target, (), (ride.id,)))
         self._settle(t)
         return t.out
+
+    def restore_models(self, stored: Mapping[str, StoredModel], *, now: float) -> list[str]:
+        """Before `restore`: take back what each car's floor estimator kept (`learnt`).
+        Returns why any of it was ignored (another site, version, stale), one line each."""
+        threshold = self.config.arrival_confidence
+        return restore_cars(self.cars, stored, now=now, threshold=threshold)
 
     # ------------------------------------------------------------------ views
 

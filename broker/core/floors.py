@@ -137,6 +137,13 @@ class FloorEstimator:
         self._pending: Displacement | None = None
         # the last trip, while the belief comes from it: (start, elapsed s, floors asked)
         self._trip: tuple[list[list[float]], float, frozenset[str]] | None = None
+        # kept over a restart (`broker.core.learnt`): the timing belief after the last verified
+        # trip, the trips that taught it, the last verified floor and when; `version` counts
+        # their changes, so that a shell saves them when they changed and only then
+        self.learnt_timing = list(self._h_prior)
+        self.trips_learnt = 0
+        self.last_verified: tuple[str, float] | None = None
+        self.version = 0
 
     # -- what it believes ------------------------------------------------------------------
     @property
@@ -223,8 +230,19 @@ class FloorEstimator:
         if total <= 0.0 or not math.isfinite(total):
             return
         self._h_before = [w / total for w in weighed]  # a next `learn` builds on this one
+        self.restore_timing(self._h_before, trips=self.trips_learnt + 1)
+        self.version += 1
+
+    def restore_timing(self, timing: list[float], *, trips: int) -> None:
+        """Make `timing` (a probability per hypothesis) the learnt timing belief."""
+        self._h_before, self.learnt_timing, self.trips_learnt = list(timing), list(timing), trips
         belief = list(self.belief.values())
-        self._joint = [[p * b for b in belief] for p in self._h_before]
+        self._joint = [[p * b for b in belief] for p in timing]
+
+    def verified(self, floor: str, now: float) -> None:
+        """The broker verified the car at `floor` at `now` (a stop began there)."""
+        self.last_verified = (floor, now)
+        self.version += 1
 
     # -- the trip --------------------------------------------------------------------------
     def _weigh_trip(self, displacement: Displacement | None) -> None:

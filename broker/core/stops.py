@@ -100,6 +100,7 @@ def at_floor(t: Turn, car: Car, floor: str) -> None:
     """The car is verified at `floor` with its door opening."""
     car.door = DoorState.opening
     car.asked.discard(floor)
+    car.estimator.verified(floor, t.now)
     if car.trip_from is not None and car.trip_closed_at is not None:
         car.estimator.learn(
             from_floor=car.trip_from, to_floor=floor, elapsed=t.now - car.trip_closed_at
