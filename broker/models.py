@@ -9,13 +9,14 @@ from __future__ import annotations
 from broker.audit.models import AuditRow
 from broker.auth.models import CredentialRow
 from broker.db import Base
-from broker.elevators.models import ElevatorRow
+from broker.elevators.models import CarModelRow, ElevatorRow
 from broker.rides.models import RideRow, RideTransitionRow
 from broker.robots.models import RobotRow
 
 __all__ = [
     "AuditRow",
     "Base",
+    "CarModelRow",
     "CredentialRow",
     "ElevatorRow",
     "RideRow",

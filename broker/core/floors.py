@@ -240,7 +240,13 @@ class FloorEstimator:
         self._joint = [[p * b for b in belief] for p in timing]
 
     def verified(self, floor: str, now: float) -> None:
-        """The broker verified the car at `floor` at `now` (a stop began there)."""
+        """The broker verified the car at `floor` at `now` (a stop began there): what the
+        trips taught of the timing so far (given that floor) is what is worth keeping."""
+        i = self._index[floor]
+        given = [row[i] for row in self._joint]
+        total = sum(given)
+        if total > 0.0 and math.isfinite(total):
+            self.learnt_timing = [p / total for p in given]
         self.last_verified = (floor, now)
         self.version += 1
 

@@ -100,12 +100,12 @@ def at_floor(t: Turn, car: Car, floor: str) -> None:
     """The car is verified at `floor` with its door opening."""
     car.door = DoorState.opening
     car.asked.discard(floor)
-    car.estimator.verified(floor, t.now)
     if car.trip_from is not None and car.trip_closed_at is not None:
         car.estimator.learn(
             from_floor=car.trip_from, to_floor=floor, elapsed=t.now - car.trip_closed_at
         )
         car.profile = replace(car.profile, start_delay_s=car.estimator.start_delay_s)
+    car.estimator.verified(floor, t.now)
     car.trip_closed_at, car.trip_from = None, None
     car.estimator.closed_at = None
     if car.phase is Phase.at_stop or not car.plan or car.plan[0].floor != floor:

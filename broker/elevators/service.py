@@ -1,13 +1,19 @@
-"""Elevators in the database: the operating mode that survives a restart, and its audit."""
+"""Elevators in the database: what survives a restart (the operating mode, and its audit;
+what each car's floor estimator learnt)."""
 
 from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+from datetime import datetime
+from typing import Any
 
 from sqlalchemy import select
 from sqlalchemy.ext.asyncio import AsyncSession
 
 from broker.audit.service import record
 from broker.core.car import Mode
-from broker.elevators.models import ElevatorRow
+from broker.elevators.models import CarModelRow, ElevatorRow
 
 
 async def save_mode(
@@ -43,3 +49,29 @@ async def load_modes(
         elevator_id: (Mode(rows[elevator_id].mode), rows[elevator_id].mode_reason)
         for elevator_id in elevator_ids
     }
+
+
+@dataclass(frozen=True, slots=True)
+class CarModel:
+    """A car's learnt model as stored: `broker.core.learnt.learnt(...)` and its last verified
+    floor, in wall time."""
+
+    model: dict[str, Any]
+    floor: str | None
+    verified_at: datetime | None
+
+
+async def save_car_models(session: AsyncSession, models: Mapping[str, CarModel]) -> None:
+    """Store each car's model, replacing the one stored before (not committed)."""
+    for elevator_id, car in models.items():
+        row = await session.get(CarModelRow, elevator_id)
+        if row is None:
+            row = CarModelRow(elevator_id=elevator_id)
+            session.add(row)
+        row.model, row.floor, row.verified_at = car.model, car.floor, car.verified_at
+
+
+async def load_car_models(session: AsyncSession) -> dict[str, CarModel]:
+    """Every stored car model, by elevator id."""
+    rows = await session.scalars(select(CarModelRow))
+    return {r.elevator_id: CarModel(r.model, r.floor, r.verified_at) for r in rows}
