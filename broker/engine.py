@@ -52,7 +52,7 @@ from broker.live import LiveStore
 from broker.outbox import NotStored, Outbox
 from broker.rides import service as rides
 from broker.snapshots import CarSnapshot, car_snapshot
-from broker.workers import LiveMirror, send_commands
+from broker.workers import LiveMirror, ModelSaver, send_commands
 from elevator_adapters.base import DeviceState, ElevatorAdapter
 from fleet_tasks import Supervisor
 from site_model import Site
@@ -93,6 +93,7 @@ class Engine:
             car_id: asyncio.Queue() for car_id in self._adapters
         }
         self._mirror = LiveMirror(store)
+        self._models = ModelSaver(sessionmaker, clock)  # the cars' learnt models (issue 8)
         self.started = False
 
     # ------------------------------------------------------------------ life
@@ -102,8 +103,10 @@ class Engine:
             modes = await load_modes(session, list(self.dispatcher.cars))
             active = [self._from_wall(r) for r in await rides.active_rides(session)]
             await session.commit()
+        await self._models.load(list(self.dispatcher.cars))
 
         def restore(now: float) -> tuple[None, list[Effect]]:
+            self._models.restore(self.dispatcher, now=now)  # before the rides
             effects: list[Effect] = []
             for elevator_id, (mode, reason) in modes.items():
                 if mode is not Mode.normal:
@@ -119,6 +122,7 @@ class Engine:
         spawn("outbox", self.outbox.run)
         spawn("live-store", self._mirror.run)
         spawn("ticker", self._ticker)
+        spawn("car-models", self._models.run)
         for car_id, adapter in self._adapters.items():
             adapter.start()
             spawn(f"watch-{car_id}", partial(self._watch, car_id, adapter))
@@ -136,6 +140,7 @@ class Engine:
         for adapter in self._adapters.values():
             await adapter.aclose()
         await self.outbox.flush()
+        await self._models.flush()
         self.started = False
 
     # ------------------------------------------------------------------ use cases
@@ -272,6 +277,7 @@ class Engine:
         Returns its value, the rides it changed (wall time) and the outbox's receipt."""
         async with self._lock:
             value, effects = fn(self.clock.now())
+            self._models.note(self.dispatcher.cars)  # wakes the saver if a model changed
             changed: list[Ride] = []
             cars: dict[str, None] = {}
             for effect in effects:
