@@ -105,6 +105,7 @@ def at_floor(t: Turn, car: Car, floor: str) -> None:
             from_floor=car.trip_from, to_floor=floor, elapsed=t.now - car.trip_closed_at
         )
         car.profile = replace(car.profile, start_delay_s=car.estimator.start_delay_s)
+    car.estimator.verified(floor, t.now)
     car.trip_closed_at, car.trip_from = None, None
     car.estimator.closed_at = None
     if car.phase is Phase.at_stop or not car.plan or car.plan[0].floor != floor:
