@@ -24,6 +24,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import contextlib
+import json
 import os
 import socket
 import subprocess
@@ -35,12 +36,63 @@ from collections import Counter
 from collections.abc import AsyncIterator, Awaitable, Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-
-import httpx
+from typing import Any
 
 ROOT = Path(__file__).resolve().parents[1]
 SITE = ROOT / "examples/paper-building/site.yaml"
 IN_FLIGHT = 50
+
+
+@dataclass
+class Answer:
+    status_code: int
+    body: bytes
+
+    def json(self) -> Any:
+        return json.loads(self.body)
+
+
+class Wire:
+    """A lean HTTP/1.1 client over keep-alive connections, so that the figures are the
+    broker's and not the client's (httpx costs about a millisecond of CPU a request)."""
+
+    def __init__(self, url: str, connections: int) -> None:
+        host, port = url.removeprefix("http://").split(":")
+        self._address = (host, int(port))
+        self._idle: asyncio.Queue[tuple[asyncio.StreamReader, asyncio.StreamWriter]] = (
+            asyncio.Queue()
+        )
+        self._connections = connections
+        self._opened = 0
+
+    async def request(
+        self, method: str, path: str, *, token: str, body: object | None = None
+    ) -> Answer:
+        payload = b"" if body is None else json.dumps(body).encode()
+        head = (
+            f"{method} {path} HTTP/1.1\r\nHost: broker\r\nAuthorization: Bearer {token}\r\n"
+            f"Content-Type: application/json\r\nContent-Length: {len(payload)}\r\n\r\n"
+        )
+        if self._idle.empty() and self._opened < self._connections:
+            self._opened += 1
+            reader, writer = await asyncio.open_connection(*self._address)
+        else:
+            reader, writer = await self._idle.get()
+        writer.write(head.encode() + payload)
+        status_line = await reader.readline()
+        length = 0
+        while (line := await reader.readline()) not in (b"\r\n", b""):
+            name, _, value = line.decode("latin-1").partition(":")
+            if name.lower() == "content-length":
+                length = int(value)
+        answer = Answer(int(status_line.split()[1]), await reader.readexactly(length))
+        self._idle.put_nowait((reader, writer))
+        return answer
+
+    async def aclose(self) -> None:
+        while not self._idle.empty():
+            _, writer = self._idle.get_nowait()
+            writer.close()
 
 
 @dataclass
@@ -93,14 +145,16 @@ async def served(database_url: str, log: Path) -> AsyncIterator[tuple[str, str]]
     )  # fmt: skip
     url = f"http://127.0.0.1:{port}"
     try:
-        async with httpx.AsyncClient(base_url=url) as client:
-            for _ in range(200):
-                with contextlib.suppress(httpx.TransportError):
-                    if (await client.get("/readyz")).status_code == 200:
-                        break
-                await asyncio.sleep(0.1)
-            else:
-                raise RuntimeError("the broker did not become ready")
+        for _ in range(200):
+            probe = Wire(url, connections=1)
+            with contextlib.suppress(OSError, asyncio.IncompleteReadError):
+                if (await probe.request("GET", "/readyz", token="-")).status_code == 200:
+                    await probe.aclose()
+                    break
+            await probe.aclose()
+            await asyncio.sleep(0.1)
+        else:
+            raise RuntimeError("the broker did not become ready")
         yield url, token
     finally:
         process.terminate()
@@ -114,11 +168,11 @@ async def served(database_url: str, log: Path) -> AsyncIterator[tuple[str, str]]
             ) from None
 
 
-async def _timed(run: Run, call: Callable[[], Awaitable[httpx.Response]]) -> httpx.Response | None:
+async def _timed(run: Run, call: Callable[[], Awaitable[Answer]]) -> Answer | None:
     start = time.perf_counter()
     try:
         answer = await call()
-    except httpx.HTTPError:
+    except (OSError, asyncio.IncompleteReadError, ValueError):
         run.statuses[0] += 1
         return None
     run.latencies_ms.append((time.perf_counter() - start) * 1000)
@@ -127,11 +181,11 @@ async def _timed(run: Run, call: Callable[[], Awaitable[httpx.Response]]) -> htt
 
 
 async def _many(
-    run: Run, calls: list[Callable[[], Awaitable[httpx.Response]]], in_flight: int
-) -> list[httpx.Response | None]:
+    run: Run, calls: list[Callable[[], Awaitable[Answer]]], in_flight: int
+) -> list[Answer | None]:
     gate = asyncio.Semaphore(in_flight)
 
-    async def one(call: Callable[[], Awaitable[httpx.Response]]) -> httpx.Response | None:
+    async def one(call: Callable[[], Awaitable[Answer]]) -> Answer | None:
         async with gate:
             return await _timed(run, call)
 
@@ -141,32 +195,31 @@ async def _many(
     return list(answers)
 
 
-async def _register(client: httpx.AsyncClient, admin: str, n: int, tag: str) -> list[str]:
+async def _register(client: Wire, admin: str, n: int, tag: str) -> list[str]:
     gate = asyncio.Semaphore(20)
 
     async def one(i: int) -> str:
         async with gate:
-            answer = await client.post(
-                "/api/v1/robots",
-                json={"id": f"{tag}-{i}", "footprint_m2": 0.3},
-                headers={"Authorization": f"Bearer {admin}"},
-            )
-            answer.raise_for_status()
+            answer = await client.request(
+                "POST", "/api/v1/robots", token=admin,
+                body={"id": f"{tag}-{i}", "footprint_m2": 0.3},
+            )  # fmt: skip
+            if answer.status_code != 201:
+                raise RuntimeError(f"registering a robot: {answer.status_code} {answer.body!r}")
             return str(answer.json()["token"])
 
     return list(await asyncio.gather(*(one(i) for i in range(n))))
 
 
-def _ride(client: httpx.AsyncClient, token: str, crid: str, *, at_hall: bool = False):
+def _ride(client: Wire, token: str, crid: str, *, at_hall: bool = False):
     body = {"client_request_id": crid, "origin": "0", "destination": "2", "at_hall": at_hall}
-    headers = {"Authorization": f"Bearer {token}"}
-    return lambda: client.post("/api/v1/rides", json=body, headers=headers)
+    return lambda: client.request("POST", "/api/v1/rides", token=token, body=body)
 
 
 async def scenarios(url: str, admin: str) -> dict[str, Run]:
-    limits = httpx.Limits(max_connections=IN_FLIGHT + 10, max_keepalive_connections=IN_FLIGHT)
     runs: dict[str, Run] = {}
-    async with httpx.AsyncClient(base_url=url, limits=limits, timeout=60.0) as client:
+    client = Wire(url, connections=IN_FLIGHT)
+    try:
         tokens = await _register(client, admin, 1071, "amr")
         burst, load, resend, probes = tokens[:50], tokens[50:1050], tokens[1050], tokens[1051:]
 
@@ -178,12 +231,11 @@ async def scenarios(url: str, admin: str) -> dict[str, Run]:
         ride_ids = [a.json()["id"] for a in answers if a is not None and a.status_code == 201]
 
         runs["reads1000"] = run = Run()
-        admin_h = {"Authorization": f"Bearer {admin}"}
         reads = [
-            (lambda: client.get("/api/v1/elevators", headers=admin_h))
+            (lambda: client.request("GET", "/api/v1/elevators", token=admin))
             if i % 2
-            else (lambda i=i: client.get(f"/api/v1/rides/{ride_ids[i % len(ride_ids)]}",
-                                         headers=admin_h))
+            else (lambda i=i: client.request(
+                "GET", f"/api/v1/rides/{ride_ids[i % len(ride_ids)]}", token=admin))
             for i in range(1000)
         ]  # fmt: skip
         await _many(run, reads, IN_FLIGHT)
@@ -197,9 +249,8 @@ async def scenarios(url: str, admin: str) -> dict[str, Run]:
             (10, 100, 1000), (probes[:7], probes[7:14], probes[14:21]), strict=True
         ):
             hall = [
-                (lambda t=t, r=r: client.post(
-                    f"/api/v1/rides/{r}/progress", json={"progress": "at_hall"},
-                    headers={"Authorization": f"Bearer {t}"}))
+                (lambda t=t, r=r: client.request(
+                    "POST", f"/api/v1/rides/{r}/progress", token=t, body={"progress": "at_hall"}))
                 for t, r in zip(load[waiting:level], ride_ids[waiting:level], strict=False)
             ]  # fmt: skip
             await _many(Run(), hall, IN_FLIGHT)
@@ -207,6 +258,8 @@ async def scenarios(url: str, admin: str) -> dict[str, Run]:
             runs[f"assign@{level}"] = run = Run()
             for i, token in enumerate(probe):  # one at a time: the cost of one assignment
                 await _timed(run, _ride(client, token, f"p{level}-{i}", at_hall=True))
+    finally:
+        await client.aclose()
     return runs
 
 

@@ -173,4 +173,9 @@ def serve(settings: Settings, site: Site, *, host: str, port: int, emulate: bool
         async with Emulator(site, seed=options.seed, people_rate=options.people_rate):
             await server.serve()
 
-    asyncio.run(main())
+    try:  # uvloop where installed (uvicorn[standard]), as uvicorn itself picks it
+        import uvloop
+    except ImportError:
+        asyncio.run(main())
+    else:
+        uvloop.run(main())

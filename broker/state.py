@@ -7,16 +7,15 @@ from fastapi import Request
 
 from broker.engine import Engine
 from broker.events import EventBus
-from broker.live import LiveStore
 
 
-def get_engine(request: Request) -> Engine:
-    return request.app.state.engine
+# async on purpose: FastAPI runs a plain `def` dependency in its thread pool, a thread hop per
+# request for a lookup
+async def get_engine(request: Request) -> Engine:
+    engine: Engine = request.app.state.engine
+    return engine
 
 
-def get_bus(request: Request) -> EventBus:
-    return request.app.state.bus
-
-
-def get_store(request: Request) -> LiveStore:
-    return request.app.state.store
+async def get_bus(request: Request) -> EventBus:
+    bus: EventBus = request.app.state.bus
+    return bus
