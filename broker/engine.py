@@ -87,7 +87,7 @@ class Engine:
         self._adapters = dict(adapters)
         self._adapter_types = {spec.id: spec.adapter.type for spec in site.elevators}
         self._lock = asyncio.Lock()
-        self.outbox = Outbox(sessionmaker, on_stored=lambda ride: bus.publish("ride", ride))
+        self.outbox = Outbox(sessionmaker, on_stored=partial(bus.publish, "ride"))
         self.supervisor = Supervisor()
         self._commands: dict[str, asyncio.Queue[DeviceCommand]] = {
             car_id: asyncio.Queue() for car_id in self._adapters

@@ -74,7 +74,8 @@ class RedisStore:
         return None if raw is None else json.loads(raw)
 
     async def cars(self) -> dict[str, dict[str, Any]]:
-        return {k: json.loads(v) for k, v in (await self._redis.hgetall(self._cars_key)).items()}
+        views = await self._redis.hgetall(self._cars_key)  # str keys: decode_responses=True
+        return {str(k): json.loads(v) for k, v in views.items()}
 
     async def ping(self) -> None:
         await self._redis.ping()

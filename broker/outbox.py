@@ -72,7 +72,7 @@ class Outbox:
         self,
         sessionmaker: async_sessionmaker[AsyncSession],
         *,
-        on_stored: Callable[[Ride], None],
+        on_stored: Callable[[Ride], object],
         backoff_initial_s: float = 0.05,
         backoff_max_s: float = 2.0,
     ) -> None:

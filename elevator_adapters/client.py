@@ -17,6 +17,7 @@ import logging
 from abc import abstractmethod
 from collections.abc import AsyncIterator
 from dataclasses import replace
+from typing import Any
 
 from elevator_adapters._broadcast import StateHub
 from elevator_adapters._connection import Command, Connection
@@ -222,7 +223,7 @@ class ProtocolClient(ElevatorAdapter):
         conn = self._connection = Connection(
             link, self._ids, self._apply_fields, self.options.command_timeout_s
         )
-        tasks = {asyncio.create_task(conn.read_loop())}
+        tasks: set[asyncio.Task[Any]] = {asyncio.create_task(conn.read_loop())}
         try:
             hello = (str(PROTOCOL_VERSION), f"client={self.options.client_name}")
             fields = (await conn.exchange(Verb.HELLO, *hello)).fields
@@ -239,7 +240,8 @@ class ProtocolClient(ElevatorAdapter):
                 asyncio.create_task(conn.write_loop(self._queue)),
                 asyncio.create_task(self._maintain(conn)),
             }
-            done, _ = await asyncio.wait({*tasks, conn.dead}, return_when=asyncio.FIRST_COMPLETED)
+            waiting: set[asyncio.Future[Any]] = {*tasks, conn.dead}
+            done, _ = await asyncio.wait(waiting, return_when=asyncio.FIRST_COMPLETED)
             first = done.pop()
             return first.result() if first is conn.dead else str(first.exception() or "ended")
         finally:

@@ -14,7 +14,7 @@ import asyncio
 import time
 from datetime import datetime
 
-from sqlalchemy import bindparam
+from sqlalchemy import Table, bindparam
 from sqlalchemy.ext.asyncio import AsyncSession, async_sessionmaker
 
 from broker.auth.models import CredentialRow
@@ -68,7 +68,7 @@ class Authenticator:
         if not used:
             return
         try:
-            table = CredentialRow.__table__
+            table: Table = CredentialRow.__table__  # type: ignore[assignment]
             async with self._sessionmaker() as session:
                 await session.execute(
                     table.update()

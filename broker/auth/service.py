@@ -12,7 +12,7 @@ import re
 import secrets
 from dataclasses import dataclass
 from datetime import datetime, timedelta
-from typing import Final, Literal
+from typing import Final, Literal, cast
 
 from sqlalchemy import select
 from sqlalchemy.ext.asyncio import AsyncSession
@@ -129,10 +129,11 @@ async def lookup(session: AsyncSession, *, token: str) -> tuple[Principal, datet
         raise InvalidToken("invalid token")
     if row.revoked_at is not None:
         raise InvalidToken("token revoked")
+    # the table's CHECK constraints keep kind and role in range
     principal = Principal(
-        kind=row.kind,  # type: ignore[arg-type]  (CHECK constraints keep these in range)
+        kind=cast(Kind, row.kind),
         subject=row.subject,
-        role=row.role,  # type: ignore[arg-type]
+        role=cast(Role, row.role),
         credential_id=row.id,
     )
     return principal, row.last_used_at

@@ -8,7 +8,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from datetime import UTC, datetime
 
-from sqlalchemy import bindparam, func, select
+from sqlalchemy import Table, bindparam, func, select
 from sqlalchemy.ext.asyncio import AsyncSession
 
 from broker.core.ride import TERMINAL, Ride, RideEvent, RideState, Transition
@@ -111,7 +111,8 @@ async def save_rides(session: AsyncSession, rides: Sequence[Ride]) -> None:
             }
             for record in ride.history[stored.get(ride.id, 0) :]
         ]
-    rides_table, transitions_table = RideRow.__table__, RideTransitionRow.__table__
+    rides_table: Table = RideRow.__table__  # type: ignore[assignment]
+    transitions_table: Table = RideTransitionRow.__table__  # type: ignore[assignment]
     if new:
         await session.execute(rides_table.insert(), new)
     if changed:
