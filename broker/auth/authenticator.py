@@ -13,6 +13,7 @@ from __future__ import annotations
 import asyncio
 import time
 from datetime import datetime
+from typing import Any
 
 from sqlalchemy import Table, bindparam
 from sqlalchemy.ext.asyncio import AsyncSession, async_sessionmaker
@@ -37,25 +38,44 @@ class Authenticator:
         # token hash -> (principal, when its last use was written or noted, monotonic expiry)
         self._cache: dict[str, tuple[Principal, datetime | None, float]] = {}
         self._used: dict[int, datetime] = {}  # credential id -> last use not yet written
+        self._lookups: dict[str, asyncio.Future[tuple[Principal, datetime | None, float]]] = {}
 
     async def principal(self, token: str) -> Principal:
         """The principal of `token`; `InvalidToken` if it is unknown or revoked."""
         key = hash_token(token)
         cached = self._cache.get(key)
-        now = time.monotonic()
-        if cached is None or cached[2] <= now:
-            async with self._sessionmaker() as session:
-                principal, last_used = await lookup(session, token=token)
-            cached = (principal, last_used, now + self._cache_s)
-            if len(self._cache) > 100_000:  # bounded: forget everything rather than grow
-                self._cache.clear()
-            self._cache[key] = cached
+        if cached is None or cached[2] <= time.monotonic():
+            cached = await self._fetch(key, token)
         principal, last_used, expiry = cached
         at = utcnow()
         if last_used is None or at - last_used >= LAST_USED_RESOLUTION:
             self._used[principal.credential_id] = at
             self._cache[key] = (principal, at, expiry)
         return principal
+
+    async def _fetch(self, key: str, token: str) -> tuple[Principal, datetime | None, float]:
+        """One lookup per token at a time: the requests that miss together share it (fifty
+        requests with one token after its cache entry ended make one query, not fifty)."""
+        pending = self._lookups.get(key)
+        if pending is None:
+            pending = asyncio.ensure_future(self._lookup(key, token))
+            self._lookups[key] = pending
+            pending.add_done_callback(lambda done: self._lookup_done(key, done))
+        return await asyncio.shield(pending)
+
+    def _lookup_done(self, key: str, done: asyncio.Future[Any]) -> None:
+        self._lookups.pop(key, None)
+        if not done.cancelled():
+            done.exception()  # retrieved here: a waiter that gave up leaves it to nobody
+
+    async def _lookup(self, key: str, token: str) -> tuple[Principal, datetime | None, float]:
+        async with self._sessionmaker() as session:
+            principal, last_used = await lookup(session, token=token)
+        cached = (principal, last_used, time.monotonic() + self._cache_s)
+        if len(self._cache) > 100_000:  # bounded: forget everything rather than grow
+            self._cache.clear()
+        self._cache[key] = cached
+        return cached
 
     async def run(self) -> None:
         while True:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import asyncio
+
 from datetime import timedelta
 from typing import Annotated
 
@@ -207,3 +209,25 @@ async def test_dependencies(
         for token in (viewer, operator, robot):
             response = await client.get("/rides", headers={"Authorization": f"Bearer {token}"})
             assert response.json() == {"robots": 1}
+
+
+async def test_requests_that_miss_the_cache_together_share_one_lookup(
+    session: AsyncSession, session_factory: async_sessionmaker[AsyncSession]
+) -> None:
+    from broker.auth.authenticator import Authenticator
+
+    _, token = await create_credential(session, kind="operator", subject="v", role="viewer")
+    await session.commit()
+    lookups = 0
+
+    def counting() -> AsyncSession:
+        nonlocal lookups
+        lookups += 1
+        return session_factory()
+
+    authenticator = Authenticator(counting)  # type: ignore[arg-type]
+    principals = await asyncio.gather(*(authenticator.principal(token) for _ in range(50)))
+    assert {p.subject for p in principals} == {"v"} and lookups == 1
+    with pytest.raises(InvalidToken):
+        await asyncio.gather(*(authenticator.principal("feb_unknown") for _ in range(5)))
+    assert lookups == 2
