@@ -20,7 +20,7 @@ from broker import errors
 from broker.auth.authenticator import Authenticator
 from broker.clock import Clock
 from broker.config import Settings, adapter_options
-from broker.db import create_engine, create_sessionmaker
+from broker.db import create_engine, create_read_engine, create_sessionmaker
 from broker.elevators.router import router as elevators_router
 from broker.engine import Engine
 from broker.events import EventBus
@@ -62,6 +62,8 @@ def create_app(
             pool_timeout_s=database.pool_timeout_s,
         )
         sessionmaker = create_sessionmaker(db)
+        read_db = create_read_engine(database.url, echo=database.echo)
+        readers = create_sessionmaker(read_db) if read_db is not None else sessionmaker
         events = settings.events
         bus = EventBus(queue_size=events.queue_size, replay_size=events.replay_size)
         live = store or (
@@ -76,13 +78,15 @@ def create_app(
             site=site,
             settings=settings,
             sessionmaker=sessionmaker,
+            readers=readers,
             bus=bus,
             store=live,
             adapters=adapters,
             clock=clock or Clock(),
         )
-        authenticator = Authenticator(sessionmaker)
+        authenticator = Authenticator(readers, writer=sessionmaker)
         app.state.sessionmaker = sessionmaker
+        app.state.readers = readers
         app.state.authenticator = authenticator
         app.state.bus = bus
         app.state.store = live
@@ -97,6 +101,8 @@ def create_app(
             await authenticator.flush()
             await live.aclose()
             await db.dispose()
+            if read_db is not None:
+                await read_db.dispose()
 
     app = FastAPI(
         title="Fleet elevator broker",

@@ -36,6 +36,7 @@ __all__ = [
     "UTCDateTime",
     "alembic_config",
     "create_engine",
+    "create_read_engine",
     "create_sessionmaker",
     "current_revision",
     "downgrade_database",
@@ -172,6 +173,33 @@ def create_engine(
         max_overflow=max_overflow,
         pool_timeout=pool_timeout_s,
     )
+
+
+def create_read_engine(url: str, *, connections: int = 4, echo: bool = False) -> AsyncEngine | None:
+    """For a SQLite file, an engine of `connections` read-only connections beside the one
+    writer: in WAL mode readers never wait for the writer nor it for them, so the lookups a
+    request makes (its token, its robot, a re-sent request) do not queue behind the writes.
+    None for PostgreSQL (its one pool serves both) and for an in-memory SQLite database."""
+    parsed = make_url(url)
+    database = parsed.database or ""
+    if (
+        parsed.get_backend_name() != "sqlite"
+        or database in ("", ":memory:")
+        or (database.startswith("file::memory:"))
+    ):
+        return None
+    engine = create_async_engine(url, echo=echo, pool_size=connections, max_overflow=0)
+    _configure_sqlite(engine)
+
+    @event.listens_for(engine.sync_engine, "connect")
+    def _read_only(dbapi_connection: Any, _record: ConnectionPoolEntry) -> None:
+        cursor = dbapi_connection.cursor()
+        try:
+            cursor.execute("PRAGMA query_only=ON")
+        finally:
+            cursor.close()
+
+    return engine
 
 
 def create_sessionmaker(engine: AsyncEngine) -> async_sessionmaker[AsyncSession]:

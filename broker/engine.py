@@ -71,6 +71,7 @@ class Engine:
         settings: Settings,
         sessionmaker: async_sessionmaker[AsyncSession],
         bus: EventBus,
+        readers: async_sessionmaker[AsyncSession] | None = None,
         store: LiveStore,
         adapters: Mapping[str, ElevatorAdapter],
         clock: Clock,
@@ -82,6 +83,7 @@ class Engine:
             site, dispatch_config(settings), new_id=lambda: str(uuid.uuid4())
         )
         self._sessionmaker = sessionmaker
+        self._readers = readers or sessionmaker  # lookups that write nothing
         self._bus = bus
         self._store = store
         self._adapters = dict(adapters)
@@ -153,7 +155,7 @@ class Engine:
         the same client request id gets the same ride, live or ended (a re-send saying
         `at_hall` now tells the broker the robot is at the hall)."""
         if self._live_request(robot_id, client_request_id) is None:
-            async with self._sessionmaker() as session:
+            async with self._readers() as session:
                 ended = await rides.find_by_request(
                     session, robot_id=robot_id, client_request_id=client_request_id
                 )
@@ -235,7 +237,7 @@ class Engine:
         live = self.dispatcher.rides.get(ride_id)
         if live is not None:
             return self._to_wall(live)
-        async with self._sessionmaker() as session:
+        async with self._readers() as session:
             return await rides.get_ride(session, ride_id)
 
     def car(self, elevator_id: str) -> CarSnapshot:

@@ -30,10 +30,12 @@ class Authenticator:
         self,
         sessionmaker: async_sessionmaker[AsyncSession],
         *,
+        writer: async_sessionmaker[AsyncSession] | None = None,
         cache_s: float = 5.0,
         flush_s: float = 10.0,
     ) -> None:
-        self._sessionmaker = sessionmaker
+        self._sessionmaker = sessionmaker  # the lookups
+        self._writer = writer or sessionmaker  # the batched last-used writes
         self._cache_s, self._flush_s = cache_s, flush_s
         # token hash -> (principal, when its last use was written or noted, monotonic expiry)
         self._cache: dict[str, tuple[Principal, datetime | None, float]] = {}
@@ -89,7 +91,7 @@ class Authenticator:
             return
         try:
             table: Table = CredentialRow.__table__  # type: ignore[assignment]
-            async with self._sessionmaker() as session:
+            async with self._writer() as session:
                 await session.execute(
                     table.update()
                     .where(table.c.id == bindparam("credential"))

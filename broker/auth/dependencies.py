@@ -35,6 +35,17 @@ def _sessionmaker(request: Request) -> async_sessionmaker[AsyncSession]:
     return maker
 
 
+async def get_reader(request: Request) -> AsyncIterator[AsyncSession]:
+    """One session per request on the read-only connections (SQLite: beside the writer, so
+    that a lookup never queues behind the writes; PostgreSQL: the same pool). For routes that
+    only read."""
+    maker: async_sessionmaker[AsyncSession] = getattr(
+        request.app.state, "readers", None
+    ) or _sessionmaker(request)
+    async with maker() as session:
+        yield session
+
+
 async def get_session(request: Request) -> AsyncIterator[AsyncSession]:
     """One session per request. It does not commit: services commit what they change.
 

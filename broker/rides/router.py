@@ -8,7 +8,7 @@ from fastapi import APIRouter, Depends, Query, Response, status
 from sqlalchemy.ext.asyncio import AsyncSession
 
 from broker.api_types import ElevatorIdQuery, MaxOffset, RideIdPath, RobotIdQuery
-from broker.auth.dependencies import get_session, require_robot_or_operator
+from broker.auth.dependencies import get_reader, require_robot_or_operator
 from broker.auth.exceptions import Forbidden
 from broker.auth.service import Principal, authorize_robot
 from broker.core.ride import Ride, RideState
@@ -21,7 +21,7 @@ from broker.state import get_engine
 
 router = APIRouter(prefix="/rides", tags=["rides"], responses=ERROR_RESPONSES)
 
-Session = Annotated[AsyncSession, Depends(get_session)]
+Session = Annotated[AsyncSession, Depends(get_reader)]  # the rides routes only read
 Broker = Annotated[Engine, Depends(get_engine)]
 Viewer = Annotated[Principal, Depends(require_robot_or_operator("viewer"))]
 Operator = Annotated[Principal, Depends(require_robot_or_operator("operator"))]

@@ -11,7 +11,12 @@ from sqlalchemy.ext.asyncio import AsyncSession
 
 from broker.api_types import RobotIdPath
 from broker.audit.service import record
-from broker.auth.dependencies import get_session, require_operator, require_robot_or_operator
+from broker.auth.dependencies import (
+    get_reader,
+    get_session,
+    require_operator,
+    require_robot_or_operator,
+)
 from broker.auth.service import Principal, authorize_robot, create_robot_credential
 from broker.db import utcnow
 from broker.engine import Engine
@@ -26,6 +31,7 @@ from broker.state import get_engine
 router = APIRouter(prefix="/robots", tags=["robots"], responses=ERROR_RESPONSES)
 
 Session = Annotated[AsyncSession, Depends(get_session)]
+Reader = Annotated[AsyncSession, Depends(get_reader)]
 Broker = Annotated[Engine, Depends(get_engine)]
 HEARTBEAT_WRITE_EVERY = timedelta(seconds=30)  # the lease is in memory; the row is bookkeeping
 
@@ -70,7 +76,7 @@ async def register_robot(
 
 @router.get("", response_model=list[RobotOut])
 async def list_robots(
-    session: Session,
+    session: Reader,
     engine: Broker,
     _: Annotated[Principal, Depends(require_operator("viewer"))],
 ) -> list[RobotOut]:
@@ -81,7 +87,7 @@ async def list_robots(
 @router.get("/{robot_id}", response_model=RobotOut)
 async def get_robot(
     robot_id: RobotIdPath,
-    session: Session,
+    session: Reader,
     engine: Broker,
     principal: Annotated[Principal, Depends(require_robot_or_operator("viewer"))],
 ) -> RobotOut:
