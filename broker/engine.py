@@ -103,8 +103,10 @@ class Engine:
     async def start(self) -> None:
         async with self._sessionmaker() as session:
             modes = await load_modes(session, list(self.dispatcher.cars))
-            active = [self._from_wall(r) for r in await rides.active_rides(session)]
+            stored = await rides.active_rides(session)
+            active = [self._from_wall(r) for r in stored]
             await session.commit()
+        self.outbox.remember(stored)
         await self._models.load(list(self.dispatcher.cars))
 
         def restore(now: float) -> tuple[None, list[Effect]]:
@@ -128,14 +130,10 @@ class Engine:
         for car_id, adapter in self._adapters.items():
             adapter.start()
             spawn(f"watch-{car_id}", partial(self._watch, car_id, adapter))
-            spawn(
-                f"commands-{car_id}",
-                partial(send_commands, car_id, self._commands[car_id], adapter),
-            )
+            commands = partial(send_commands, car_id, self._commands[car_id], adapter)
+            spawn(f"commands-{car_id}", commands)
         self.started = True
-        log.info(
-            "engine started: %d cars, %d rides resumed", len(self.dispatcher.cars), len(active)
-        )
+        log.info("engine started: %d cars, %d rides resumed", len(self._adapters), len(active))
 
     async def stop(self) -> None:
         await self.supervisor.aclose()

@@ -82,6 +82,9 @@ class Outbox:
         self._pending = _Batch()
         self._wake = asyncio.Event()
         self.failed: dict[str, str] = {}  # ride id -> why it could not be stored
+        # transitions the database holds per live ride: what the next save appends (a ride
+        # not here is new); None until `remember` says what a restart found
+        self._stored: dict[str, int] | None = None
         self.last_error: str | None = None  # the last transient error, until a batch is stored
 
     def add(self, changes: list[Ride]) -> asyncio.Future[None]:
@@ -100,6 +103,10 @@ class Outbox:
         batch.receipts.append((frozenset(r.id for r in changes), receipt))
         self._wake.set()
         return receipt
+
+    def remember(self, rides: list[Ride]) -> None:
+        """The rides the database holds at start (a restarted broker's live rides)."""
+        self._stored = {ride.id: len(ride.history) for ride in rides}
 
     @property
     def pending(self) -> int:
@@ -174,5 +181,11 @@ class Outbox:
 
     async def _save(self, batch: list[Ride]) -> None:
         async with self._sessionmaker() as session:
-            await rides.save_rides(session, batch)
+            await rides.save_rides(session, batch, stored=self._stored)
             await session.commit()
+        if self._stored is not None:
+            for ride in batch:
+                if ride.terminal:  # it changes no more
+                    self._stored.pop(ride.id, None)
+                else:
+                    self._stored[ride.id] = len(ride.history)

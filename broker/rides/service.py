@@ -5,7 +5,7 @@ The dispatcher's clock is Unix time in seconds; rows store aware UTC datetimes.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from datetime import UTC, datetime
 
 from sqlalchemy import Table, bindparam, func, select
@@ -55,21 +55,25 @@ def row_to_ride(row: RideRow) -> Ride:
     )
 
 
-async def save_rides(session: AsyncSession, rides: Sequence[Ride]) -> None:
+async def save_rides(
+    session: AsyncSession, rides: Sequence[Ride], *, stored: Mapping[str, int] | None = None
+) -> None:
     """Insert or update each ride and append the transitions the database does not have yet.
 
-    A fixed number of statements whatever the number of rides (one query for what is stored,
-    then one executemany each for new rides, changed rides and new transitions): the outbox
-    stores a whole batch of a busy fleet at once.
+    A fixed number of statements whatever the number of rides (one executemany each for new
+    rides, changed rides and new transitions): the outbox stores a whole batch of a busy fleet
+    at once. `stored` is how many transitions of each ride the database holds (a ride not in it
+    is new); the outbox keeps it. Without it, one query reads it.
     """
     if not rides:
         return
-    counts = await session.execute(
-        select(RideTransitionRow.ride_id, func.count())
-        .where(RideTransitionRow.ride_id.in_([ride.id for ride in rides]))
-        .group_by(RideTransitionRow.ride_id)
-    )
-    stored: dict[str, int] = {ride_id: count for ride_id, count in counts}
+    if stored is None:
+        counts = await session.execute(
+            select(RideTransitionRow.ride_id, func.count())
+            .where(RideTransitionRow.ride_id.in_([ride.id for ride in rides]))
+            .group_by(RideTransitionRow.ride_id)
+        )
+        stored = {ride_id: count for ride_id, count in counts}
     new, changed, transitions = [], [], []
     for ride in rides:
         values = {
