@@ -166,7 +166,12 @@ def serve(settings: Settings, site: Site, *, host: str, port: int, emulate: bool
         level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s"
     )
     server = uvicorn.Server(
-        uvicorn.Config(create_app(settings, site), host=host, port=port, log_level="info")
+        # asyncio's own loop, the one the tests run on (the emulator's device server and the
+        # event stream's buffer limits are not what uvloop's transports expect); httptools
+        # parses HTTP
+        uvicorn.Config(
+            create_app(settings, site), host=host, port=port, log_level="info", loop="asyncio"
+        )
     )
     if not emulate:
         server.run()
@@ -179,9 +184,4 @@ def serve(settings: Settings, site: Site, *, host: str, port: int, emulate: bool
         async with Emulator(site, seed=options.seed, people_rate=options.people_rate):
             await server.serve()
 
-    try:  # uvloop where installed (uvicorn[standard]), as uvicorn itself picks it
-        import uvloop
-    except ImportError:
-        asyncio.run(main())
-    else:
-        uvloop.run(main())
+    asyncio.run(main())

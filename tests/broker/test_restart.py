@@ -32,11 +32,13 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
-async def start_broker(site_file: Path, database_url: str, port: int) -> asyncio.subprocess.Process:
+async def start_broker(
+    site_file: Path, database_url: str, port: int, *options: str
+) -> asyncio.subprocess.Process:
     env = {**os.environ, "BROKER_LEASES__TTL_S": "120", "BROKER_ZENOH__ENABLED": "false"}
     process = await asyncio.create_subprocess_exec(
         sys.executable, "-m", "broker.cli", "serve", "--site", str(site_file),
-        "--database-url", database_url, "--port", str(port),
+        "--database-url", database_url, "--port", str(port), *options,
         env=env, stdout=asyncio.subprocess.DEVNULL, stderr=asyncio.subprocess.DEVNULL,
     )  # fmt: skip
 
@@ -143,3 +145,38 @@ async def _health(admin: httpx.AsyncClient, health: str) -> bool:
 
 async def _true(value):
     return value
+
+
+async def test_serve_with_its_cars_emulated_calls_the_car_as_the_readme_says(
+    empty_database_url, tmp_path
+) -> None:
+    """The README's first command: `serve --emulate`, a robot's ride `car_called` on E1."""
+    await upgrade_database(empty_database_url)
+    admin_token = await make_token(empty_database_url)
+    spec = SITE.elevator("E1")
+    adapter = spec.adapter.model_copy(update={"port": free_port()})
+    elevators = [
+        spec.model_copy(update={"adapter": adapter}) if e.id == "E1" else e for e in SITE.elevators
+    ]
+    site = SITE.model_copy(update={"elevators": elevators})
+    site_file = tmp_path / "site.yaml"
+    site_file.write_text(yaml.safe_dump(site.model_dump(mode="json", exclude={"base_dir"})))
+    port = free_port()
+    process = await start_broker(site_file, empty_database_url, port, "--emulate")
+    try:
+        base = f"http://127.0.0.1:{port}"
+        async with httpx.AsyncClient(
+            base_url=base, headers={"Authorization": f"Bearer {admin_token}"}
+        ) as admin:
+            token = (await admin.post("/api/v1/robots", json={"id": "amr-1"})).json()["token"]
+            await wait_for(lambda: _health(admin, "connected"))
+            async with httpx.AsyncClient(
+                base_url=base, headers={"Authorization": f"Bearer {token}"}
+            ) as robot:
+                body = {"client_request_id": "demo-1", "origin": "2", "destination": "0",
+                        "at_hall": True}  # fmt: skip
+                ride = (await robot.post("/api/v1/rides", json=body)).json()
+        assert (ride["state"], ride["elevator_id"]) == ("car_called", "E1")
+    finally:
+        process.terminate()
+        await process.wait()
