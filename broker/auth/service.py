@@ -43,6 +43,8 @@ class Principal:
     subject: str
     role: Role
     credential_id: int
+    # a robot's registered footprint, read with its token (spares the ride request a lookup)
+    footprint_m2: float | None = None
 
     @property
     def is_robot(self) -> bool:
@@ -122,11 +124,18 @@ async def lookup(session: AsyncSession, *, token: str) -> tuple[Principal, datet
     if it is unknown or revoked."""
     if not token or len(token) > _MAX_TOKEN_LENGTH:
         raise InvalidToken("invalid token")
-    row = await session.scalar(
-        select(CredentialRow).where(CredentialRow.token_hash == hash_token(token))
-    )
-    if row is None:
+    found = (
+        await session.execute(
+            select(CredentialRow, RobotRow.footprint_m2)
+            .outerjoin(
+                RobotRow, (CredentialRow.kind == "robot") & (RobotRow.id == CredentialRow.subject)
+            )
+            .where(CredentialRow.token_hash == hash_token(token))
+        )
+    ).first()
+    if found is None:
         raise InvalidToken("invalid token")
+    row, footprint = found
     if row.revoked_at is not None:
         raise InvalidToken("token revoked")
     # the table's CHECK constraints keep kind and role in range
@@ -135,6 +144,7 @@ async def lookup(session: AsyncSession, *, token: str) -> tuple[Principal, datet
         subject=row.subject,
         role=cast(Role, row.role),
         credential_id=row.id,
+        footprint_m2=footprint,
     )
     return principal, row.last_used_at
 

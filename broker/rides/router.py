@@ -50,14 +50,16 @@ async def create_ride(
     if robot_id is None:
         raise InvalidInput("robot_id", "required when an operator asks for a ride")
     authorize_robot(principal, robot_id=robot_id, operator_role="operator")
-    robot = await registered_robot(session, robot_id)
-    await session.close()  # no connection is held while the engine works
+    footprint = principal.footprint_m2 if principal.subject == robot_id else None
+    if footprint is None:  # an operator asking for a robot: it must be registered
+        footprint = (await registered_robot(session, robot_id)).footprint_m2
+        await session.close()  # no connection is held while the engine works
     ride, created = await engine.request_ride(
         robot_id=robot_id,
         client_request_id=body.client_request_id,
         origin=body.origin,
         destination=body.destination,
-        footprint_m2=body.footprint_m2 or robot.footprint_m2,
+        footprint_m2=body.footprint_m2 or footprint,
         priority=body.priority,
         at_hall=body.at_hall,
     )
