@@ -29,7 +29,7 @@ from fastapi.responses import JSONResponse
 from pydantic import BaseModel, Field
 from sqlalchemy import exc as sa
 from starlette.exceptions import HTTPException as StarletteHTTPException
-from starlette.routing import Match
+from starlette.routing import compile_path
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from broker.auth.exceptions import AuthError
@@ -180,12 +180,13 @@ async def _too_large(send: Send) -> None:
 
 
 def _allowed_methods(request: Request) -> list[str]:
-    """Every method some route of the app has for this path (for 405's ``Allow``)."""
+    """Every method the API has for this path (for 405's ``Allow``), from its own OpenAPI
+    document: the one list of what each path takes."""
     methods: set[str] = set()
-    for route in request.app.router.routes:
-        match, _ = route.matches({**request.scope, "method": "GET"})
-        if match is not Match.NONE:
-            methods.update(getattr(route, "methods", None) or ())
+    for template, operations in request.app.openapi()["paths"].items():
+        pattern, _, _ = compile_path(template)
+        if pattern.match(request.url.path):
+            methods.update(method.upper() for method in operations)
     return sorted(methods)
 
 
