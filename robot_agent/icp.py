@@ -11,10 +11,18 @@ compiled pass over the scan points that matches them and sums the pairs
 (`robot_agent.icp_kernel`), then a few complex scalar operations.
 
 The result says when not to trust the pose (`LostReason`): no usable points, too few matches,
-a jump away from the initial guess (divergence), no convergence, degenerate geometry (the
-matched map normals leave a direction unconstrained, as in a long featureless corridor), or
-beams that pass through mapped walls (a fit that is locally good and globally wrong, such as
-a corridor pose a metre or two off: `robot_agent.consistency`).
+a jump away from the initial guess (divergence), no convergence, or beams that pass through
+mapped walls (a fit that is locally good and globally wrong, such as a corridor pose a metre
+or two off: `robot_agent.consistency`).
+
+Degenerate geometry (the matched map normals leave a direction nearly unconstrained, as in a
+long featureless corridor) is not being lost: the guess is the robot's motion prior, and
+point-to-line ICP adds its information to the normal equations (a MAP update, as LOAM's
+degeneracy-aware solution and Cartographer's scan matcher weigh the prediction), so along the
+corridor the pose stays where the prior and the few constraining lines agree and across it the
+walls fix it. The result is then ``ok`` with ``degenerate`` set, the weak direction, and a
+covariance that carries the prior's variance along it. Without a prior (`prior_sigma_m` None,
+as relocalisation's hypotheses, which are not priors) degenerate is lost, as before.
 """
 
 from __future__ import annotations
@@ -22,7 +30,7 @@ from __future__ import annotations
 import cmath
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from enum import StrEnum
 
 import numpy as np
@@ -33,10 +41,17 @@ from robot_agent.elevator_geometry import Rectangles
 from robot_agent.errors import ScanError
 from robot_agent.icp_kernel import (
     NO_MATCH,
-    InlierSums,
     active_statistics,
+    line_information,
     match_and_solve_pl,
     match_and_sum,
+)
+from robot_agent.icp_steps import (
+    MAX_CYCLE,
+    cycle_length,
+    extrapolation_gain,
+    kabsch_step,
+    mean_pose,
 )
 from robot_agent.nearest import NearestPointGrid
 from robot_agent.se2 import transform_points, wrap_angle
@@ -90,6 +105,13 @@ class IcpConfig:
     # None skips the check
     max_see_through: float | None = 0.06
     max_see_through_points: float = 0.1
+    # point-to-line: the guess as a motion prior of this standard deviation, used along a
+    # degenerate direction only (None: no prior, degenerate is lost), weighed by the effective
+    # standard deviation of one line distance: 0.2 m, the along-corridor scatter of ICP times
+    # the root of its weak constraint on the Intel log (the pairs' errors are correlated)
+    prior_sigma_m: float | None = 0.1
+    line_sigma_m: float = 0.2
+    degenerate_is_lost: bool = False  # True: the old rule, a degenerate scan is lost
 
 
 @dataclass(frozen=True)
@@ -99,6 +121,10 @@ class IcpResult:
     ``map_from_sensor``: the pose ``(3,)`` (x, y, theta); meaningful only when `ok`.
     ``active_points``: scan points within the gate at that pose (the paper's active points).
     ``weak_direction``: ``(2,)`` unit vector of the least constrained translation.
+    ``degenerate``: the weak constraint is under the limit; the pose along `weak_direction`
+    is then mostly the prior's. ``information``: ``(3, 3)`` in (x, y, theta), ``(H + K) /
+    line_sigma_m^2`` of the final pairs' normal equations ``H`` and, when degenerate, the
+    prior's ``K`` along the weak direction; `covariance` is its inverse.
     """
 
     map_from_sensor: FloatArray
@@ -110,6 +136,15 @@ class IcpResult:
     weak_constraint: float
     weak_direction: FloatArray
     lost_reason: LostReason | None = None
+    degenerate: bool = False
+    information: FloatArray = field(default_factory=lambda: np.zeros((3, 3)), repr=False)
+
+    @property
+    def covariance(self) -> FloatArray:
+        """``(3, 3)``, (x, y, theta): the inverse of `information` (infinite when singular)."""
+        if np.linalg.cond(self.information) > 1e12:
+            return np.full((3, 3), np.inf)
+        return np.asarray(np.linalg.inv(self.information), dtype=np.float64)
 
     @property
     def ok(self) -> bool:
@@ -151,12 +186,13 @@ def localise(
     trans = complex(guess[0], guess[1])  # t
     gate = config.max_correspondence_m
     previous: tuple[complex, float] | None = None  # last parameter change, for extrapolation
-    last: tuple[complex, float] | None = None  # last parameter change, to detect a cycle
+    visited: list[tuple[complex, complex]] = []  # the last poses (t, R), to detect a cycle
     converged = False
     iteration = 0
     # per scan point: its map point r_i (NO_MATCH when w_ij = 0) and the distance to it
     index = np.full(scan.shape[0], NO_MATCH, dtype=np.intp)
     distance = np.full(scan.shape[0], np.inf)
+    prior = _prior_information(guess, config)
     for iteration in range(1, config.max_iterations + 1):  # noqa: B007 (reported below)
         if config.method is IcpMethod.POINT_TO_LINE:
             # r_i closest to R d_j + t within the gate, and the Gauss-Newton step of
@@ -171,6 +207,7 @@ def localise(
                 distance,
                 config.line_damping,
                 config.robust_m,
+                prior,
             )
             if pairs < 3:
                 break
@@ -182,26 +219,26 @@ def localise(
             if sums.n < 3:
                 break
             # (R', t') = argmin sum w_ij |r_i - (R' (R d_j + t) + t')|^2, closed form (Kabsch)
-            step_rot, step_trans = _kabsch_step(sums)
+            step_rot, step_trans = kabsch_step(sums)
         rot, new_trans = step_rot * rot, step_rot * trans + step_trans
         change = (new_trans - trans, cmath.phase(step_rot))
         trans = new_trans
-        # a step that undoes the last one: a 2-cycle between two sets of pairs (a point
-        # flipping between two lines, PL-ICP's usual end); stop midway
-        cycle = last is not None and _small(change[0] + last[0], change[1] + last[1], config)
-        last = change
+        # back where it was 2 to `MAX_CYCLE` steps ago: a limit cycle between sets of pairs
+        # (points flipping between lines, PL-ICP's usual end); stop at the cycle's mean pose
+        cycle = cycle_length(visited, trans, rot, config.tolerance_m, config.tolerance_rad)
         if cycle:
-            trans -= change[0] / 2
-            rot *= cmath.exp(-0.5j * change[1])
+            trans, rot = mean_pose(visited[-cycle + 1 :], trans, rot)
+        visited = [*visited[-MAX_CYCLE + 2 :], (trans, rot)]
         if cycle or _small(change[0], change[1], config):
             if gate <= config.final_correspondence_m:
                 converged = True
                 break
             gate, previous = config.final_correspondence_m, None  # refine with the tight gate
+            visited = []
             continue
         # accelerated ICP (Besl & McKay 1992, IV-D): steps in a steady direction that shrink
         # by a ratio rho converge geometrically (along a corridor, slowly): jump to the limit
-        gain = _extrapolation_gain(previous, change, config.max_extrapolation)
+        gain = extrapolation_gain(previous, change, config.max_extrapolation)
         if gain > 0:
             trans += gain * change[0]
             rot *= cmath.exp(1j * gain * change[1])
@@ -209,18 +246,7 @@ def localise(
         else:
             previous = change
     rot /= abs(rot)
-    result = _assess(
-        grid,
-        index,
-        distance,
-        rot,
-        trans,
-        guess,
-        iteration,
-        converged,
-        scan.shape[0],
-        config,
-    )
+    result = _assess(grid, scan, index, distance, rot, trans, guess, iteration, converged, config)
     if result.ok and config.max_see_through is not None:
         see_through = see_through_fraction(grid, scan, rot, trans)
         limit = config.max_see_through if grid.free_space else config.max_see_through_points
@@ -250,40 +276,39 @@ def describe_checks(grid: NearestPointGrid, config: IcpConfig = IcpConfig()) -> 
     ]
 
 
+def _prior_information(guess: FloatArray, config: IcpConfig) -> tuple[complex, float, float, float]:
+    """The kernel's prior ``(t_p, k, weak_min, weak_fraction)`` (`match_and_solve_pl`)."""
+    if config.prior_sigma_m is None or config.method is not IcpMethod.POINT_TO_LINE:
+        return 0j, 0.0, 0.0, 0.0
+    k = (config.line_sigma_m / config.prior_sigma_m) ** 2
+    return complex(guess[0], guess[1]), k, config.min_weak_constraint, config.min_weak_fraction
+
+
+def _information(
+    grid: NearestPointGrid,
+    scan: NDArray[np.complex128],
+    rot: complex,
+    trans: complex,
+    index: NDArray[np.intp],
+    config: IcpConfig,
+    prior_along: FloatArray | None,
+) -> FloatArray:
+    """``(H + K) / line_sigma_m^2`` ``(3, 3)`` in (x, y, theta) (class `IcpResult`), ``K``
+    the prior's information along `prior_along` ``(2,)`` (the degenerate direction) if any."""
+    information = line_information(grid, scan, rot, trans, index)
+    if prior_along is not None:
+        k = _prior_information(np.zeros(3), config)[1]
+        information[:2, :2] += k * np.outer(prior_along, prior_along)
+    return information / config.line_sigma_m**2
+
+
 def _small(shift: complex, turn: float, config: IcpConfig) -> bool:
     return abs(shift) < config.tolerance_m and abs(turn) < config.tolerance_rad
 
 
-def _kabsch_step(sums: InlierSums) -> tuple[complex, complex]:
-    """``(R', t') = argmin sum w_ij |r_i - (R' p_j + t')|^2`` in closed form (2D Kabsch), from
-    the inlier sums of `match_and_sum`: ``R'`` is the argument of
-    ``h = sum conj(p_j - p_mean) (q_j - q_mean)`` with ``q_j = p_j + r_j``, ``t' = q_mean -
-    R' p_mean``. (Python complex scalars: NumPy scalar arithmetic would cost more here.)"""
-    n, p_sum, r_sum = sums.n, sums.p, sums.r
-    spread = sums.pp - abs(p_sum) ** 2 / n  # sum |p_j - p_mean|^2
-    h = spread + sums.pr - p_sum.conjugate() * r_sum / n
-    step_rot = h / abs(h) if h != 0 else 1.0 + 0j
-    return step_rot, (p_sum + r_sum) / n - step_rot * p_sum / n
-
-
-def _extrapolation_gain(
-    previous: tuple[complex, float] | None, change: tuple[complex, float], limit: float
-) -> float:
-    """``rho / (1 - rho)`` (capped) when two successive changes are nearly parallel and
-    shrinking by ``rho``; 0 when they are not. Rotation counts as its arc at 1 m."""
-    if previous is None:
-        return 0.0
-    (a, a_rad), (b, b_rad) = previous, change
-    norm_a, norm_b = math.hypot(abs(a), a_rad), math.hypot(abs(b), b_rad)
-    dot = a.real * b.real + a.imag * b.imag + a_rad * b_rad
-    if norm_a == 0 or norm_b == 0 or dot < 0.95 * norm_a * norm_b:
-        return 0.0
-    rho = norm_b / norm_a
-    return min(rho / (1.0 - rho), limit) if rho < 1.0 else 0.0
-
-
 def _assess(
     grid: NearestPointGrid,
+    scan: NDArray[np.complex128],
     index: NDArray[np.intp],
     distance: FloatArray,
     rot: complex,
@@ -291,7 +316,6 @@ def _assess(
     guess: FloatArray,
     iterations: int,
     converged: bool,
-    scan_points: int,
     config: IcpConfig,
 ) -> IcpResult:
     """The checks that make a pose trustworthy, on the last iteration's correspondences."""
@@ -304,6 +328,10 @@ def _assess(
     jump_m = abs(trans - complex(guess[0], guess[1]))
     jump_rad = abs(wrap_angle(estimate[2] - guess[2]))
 
+    scan_points = scan.shape[0]
+    degenerate = weak < max(config.min_weak_constraint, config.min_weak_fraction * active)
+    has_prior = config.prior_sigma_m is not None and config.method is IcpMethod.POINT_TO_LINE
+    weak_direction = np.array([math.cos(angle), math.sin(angle)])
     reason: LostReason | None = None
     if active < max(config.min_active_points, config.min_active_fraction * scan_points):
         reason = LostReason.TOO_FEW_MATCHES
@@ -311,7 +339,7 @@ def _assess(
         reason = LostReason.DIVERGED
     elif not converged:
         reason = LostReason.NOT_CONVERGED
-    elif weak < max(config.min_weak_constraint, config.min_weak_fraction * active):
+    elif degenerate and (config.degenerate_is_lost or not has_prior):
         reason = LostReason.DEGENERATE
     return IcpResult(
         map_from_sensor=estimate,
@@ -321,8 +349,18 @@ def _assess(
         iterations=iterations,
         converged=converged,
         weak_constraint=weak,
-        weak_direction=np.array([math.cos(angle), math.sin(angle)]),
+        weak_direction=weak_direction,
         lost_reason=reason,
+        degenerate=degenerate,
+        information=_information(
+            grid,
+            scan,
+            rot,
+            trans,
+            index,
+            config,
+            weak_direction if has_prior and degenerate else None,
+        ),
     )
 
 

@@ -27,7 +27,14 @@ from numpy.typing import NDArray
 from robot_agent.nearest import NearestPointGrid
 from robot_agent.numba_cache import cache_kernels
 
-__all__ = ["NO_MATCH", "InlierSums", "active_statistics", "match_and_solve_pl", "match_and_sum"]
+__all__ = [
+    "NO_MATCH",
+    "InlierSums",
+    "active_statistics",
+    "line_information",
+    "match_and_solve_pl",
+    "match_and_sum",
+]
 
 cache_kernels()  # before the @njit(cache=True) below: they cache in the user's folder
 NO_MATCH = -1  # the index of a scan point with no map point within the gate (w_ij = 0)
@@ -88,6 +95,7 @@ def match_and_solve_pl(
     distance_out: NDArray[np.float64],
     damping: float,
     robust_m: float = 0.0,
+    prior: tuple[complex, float, float, float] = (0j, 0.0, 0.0, 0.0),
 ) -> tuple[int, float, complex]:
     """Point-to-line (Censi's PL-ICP, with the map's normals ``n_i`` as in csm): match as
     `match_and_sum` does, and solve the linearised step about the sensor position ``t``::
@@ -98,6 +106,15 @@ def match_and_solve_pl(
     trace (a direction no line constrains, as along a corridor, then does not move). Returns
     the number of pairs, ``dtheta`` and ``dt`` (complex); the step is ``p -> t + dt +
     e^{i dtheta} (p - t)``.
+
+    `prior` ``(t_p, k, weak_min, weak_fraction)``: the motion prior's position ``t_p`` and
+    information ``k`` (in units of one line pair's: ``sigma_line^2 / sigma_prior^2``), used
+    only along a degenerate direction (LOAM's degeneracy-aware update, in information form):
+    when the weak eigenvalue ``lambda`` of the pairs' translation block ``sum w n n^T`` is
+    under ``max(weak_min, weak_fraction * pairs)``, ``k (u . (t + dt - t_p))^2`` is added
+    along its eigenvector ``u``, so the step along the corridor is the MAP one between the
+    prior and the few lines that constrain it (``lambda / (lambda + k)`` of the lines' pull);
+    the well-constrained directions are left to the lines.
     """
     return _match_and_solve_pl(
         scan,
@@ -115,6 +132,10 @@ def match_and_solve_pl(
         distance_out,
         damping,
         robust_m,
+        prior[0],
+        prior[1],
+        prior[2],
+        prior[3],
     )
 
 
@@ -127,6 +148,33 @@ def active_statistics(
     active, distance_sum, sxx, sxy, syy = _active_statistics(grid.normals, index, distance)
     mean = distance_sum / active if active else math.nan
     return active, mean, (sxx, sxy, syy)
+
+
+def line_information(
+    grid: NearestPointGrid,
+    scan: NDArray[np.complex128],
+    rot: complex,
+    trans: complex,
+    index: NDArray[np.intp],
+) -> NDArray[np.float64]:
+    """The point-to-line normal equations' matrix ``(3, 3)`` of the matched scan points
+    ``(L,)`` at ``(rot, trans)``, in ``(x, y, theta)`` order: ``sum J_j^T J_j`` with ``J_j =
+    (n_x, n_y, n . (i (p_j - t)))``, the information of one unit-variance line distance each."""
+    h = np.zeros((3, 3))
+    _line_information(scan, rot, trans, grid.normals, index, h)
+    return h
+
+
+@njit(cache=True, nogil=True)
+def _line_information(scan, rot, trans, normals, index, h):  # pragma: no cover (compiled)
+    for j in range(scan.shape[0]):
+        k = index[j]
+        if k != NO_MATCH:
+            q = rot * scan[j]  # p_j - t
+            row = (normals[k, 0], normals[k, 1], normals[k, 1] * q.real - normals[k, 0] * q.imag)
+            for a in range(3):
+                for b in range(3):
+                    h[a, b] += row[a] * row[b]
 
 
 @njit(cache=True, nogil=True)
@@ -171,7 +219,7 @@ def _match_and_sum(
 @njit(cache=True, nogil=True)
 def _match_and_solve_pl(
     scan, rot, trans, gate, points_c, normals, nearest, nx, ny, inv_cell, corner_offset,
-    index_out, out_d, damping, robust_m,
+    index_out, out_d, damping, robust_m, prior_t, k_prior, weak_min, weak_fraction,
 ):  # fmt: skip  # pragma: no cover (compiled; tested against point-to-point on the same scans)
     if nearest.itemsize != 4:
         raise TypeError("the grid's nearest-point indices must be int32")
@@ -221,6 +269,17 @@ def _match_and_solve_pl(
     if n < 3:
         return n, 0.0, 0j
     lam = damping * (h00 + h11 + h22)
+    if k_prior > 0.0:  # the prior along a degenerate direction u: k (u . (t + dt - t_p))^2
+        half, root = (h11 + h22) / 2, math.hypot((h11 - h22) / 2, h12)
+        if half - root < max(weak_min, weak_fraction * n):
+            angle = 0.5 * math.atan2(2 * h12, h11 - h22) + math.pi / 2  # the weak direction
+            ux, uy = math.cos(angle), math.sin(angle)
+            pull = k_prior * (ux * (prior_t.real - trans.real) + uy * (prior_t.imag - trans.imag))
+            h11 += k_prior * ux * ux
+            h12 += k_prior * ux * uy
+            h22 += k_prior * uy * uy
+            g1 += pull * ux
+            g2 += pull * uy
     h00 += lam
     h11 += lam
     h22 += lam

@@ -22,7 +22,7 @@ the right one; the see-through fraction and the margin are what keep it from bei
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from numpy.typing import NDArray
@@ -100,6 +100,7 @@ def relocalise(
     if prior is not None:
         tried.insert(0, anchors[0])
     scan = np.ascontiguousarray(points).view(np.complex128)[:, 0]
+    icp = replace(icp, prior_sigma_m=None)  # a hypothesis is no prior: degenerate is lost
     results = [localise(grid, points, guess, icp) for guess in tried]
     scores = np.array([_score(grid, scan, r) for r in results])
     best = int(np.argmax(scores))

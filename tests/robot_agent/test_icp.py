@@ -8,7 +8,7 @@ import pytest
 
 from robot_agent.errors import ScanError
 from robot_agent.geometry import parse_geometry
-from robot_agent.icp import IcpConfig, IcpMethod, LostReason, localise
+from robot_agent.icp import IcpConfig, IcpMethod, IcpResult, LostReason, localise
 from robot_agent.lidar_sim import World, simulate_scan
 from robot_agent.nearest import NearestPointGrid, build_nearest_grid
 from robot_agent.pointmap import build_map
@@ -103,6 +103,8 @@ def test_wrong_guess_is_not_a_confident_wrong_pose(
                 result = localise(grid, points, truth + np.array(offset, dtype=float))
                 position_m, heading_rad = _errors(result.map_from_sensor, truth)
                 right = position_m < 0.05 and heading_rad < 0.01
+                if result.ok and result.degenerate:  # prior kept along the weak direction only
+                    right = _prior_kept(result, truth, truth + np.array(offset, dtype=float))
                 assert not result.ok or right, (truth, door, offset, result)
                 if not result.ok and not right:
                     flagged.add(result.lost_reason)
@@ -110,8 +112,18 @@ def test_wrong_guess_is_not_a_confident_wrong_pose(
     assert LostReason.SEES_THROUGH_WALLS in flagged
 
 
-def test_long_featureless_corridor_is_degenerate() -> None:
-    """200 m of parallel walls constrain nothing along the corridor: 'degenerate', along x."""
+def _prior_kept(result: IcpResult, truth: np.ndarray, guess: np.ndarray) -> bool:
+    """A degenerate result is right across its weak direction and in heading, and along it
+    stays with the prior (the guess), as its covariance says (not a confident other pose)."""
+    u = result.weak_direction
+    error, prior = result.map_from_sensor[:2] - truth[:2], guess[:2] - truth[:2]
+    across = abs(error @ np.array([-u[1], u[0]]))
+    heading = abs(wrap_angle(result.map_from_sensor[2] - truth[2]))
+    along_sigma = float(np.sqrt(u @ result.covariance[:2, :2] @ u))
+    return across < 0.05 and heading < 0.01 and abs((error - prior) @ u) < 3 * along_sigma
+
+
+def _corridor_grid_and_scan() -> tuple[NearestPointGrid, np.ndarray, np.ndarray]:
     corridor = parse_geometry(
         {
             "format": "fleet-elevator-broker/geometry",
@@ -127,10 +139,40 @@ def test_long_featureless_corridor_is_degenerate() -> None:
     corridor_grid = build_nearest_grid(build_map(scans, poses, resolution_m=0.02), cell_m=0.02)
     truth = np.array([100.0, 1.5, 0.0])
     points = points_in_sensor(simulate_scan(world, truth, UTM_30LX, rng=rng), UTM_30LX)
-    result = localise(corridor_grid, points, truth + np.array([0.3, 0.05, 0.02]))
+    return corridor_grid, points, truth
+
+
+def test_long_featureless_corridor_without_a_prior_is_degenerate() -> None:
+    """200 m of parallel walls constrain nothing along the corridor: with no motion prior
+    (as relocalisation's hypotheses) the scan is lost, 'degenerate', along x."""
+    corridor_grid, points, truth = _corridor_grid_and_scan()
+    guess = truth + np.array([0.3, 0.05, 0.02])
+    result = localise(corridor_grid, points, guess, IcpConfig(prior_sigma_m=None))
     assert result.lost_reason is LostReason.DEGENERATE
     assert abs(result.weak_direction[0]) > 0.99  # the corridor's axis
     assert not result.ok
+    old_rule = localise(corridor_grid, points, guess, IcpConfig(degenerate_is_lost=True))
+    assert old_rule.lost_reason is LostReason.DEGENERATE
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_corridor_keeps_the_prior_along_and_fixes_the_pose_across(seed: int) -> None:
+    """With the guess as a 10 cm motion prior, a corridor scan is tracked: ok, degenerate
+    along x, x where the prior said (the walls say nothing there), y and heading from the
+    walls, and a covariance whose standard deviation along x is about the prior's."""
+    corridor_grid, points, truth = _corridor_grid_and_scan()
+    rng = np.random.default_rng(40 + seed)
+    guess = truth + np.r_[rng.normal(0, 0.1, 2), np.deg2rad(rng.normal(0, 2))]
+    result = localise(corridor_grid, points, guess)
+    assert result.ok, result.lost_reason
+    assert result.degenerate
+    assert abs(result.weak_direction[0]) > 0.99
+    assert abs(result.map_from_sensor[0] - guess[0]) < 0.01  # the prior kept along
+    assert abs(result.map_from_sensor[1] - truth[1]) < 0.01  # right across
+    assert abs(wrap_angle(result.map_from_sensor[2] - truth[2])) < np.deg2rad(0.3)
+    sigma = np.sqrt(np.diag(result.covariance))
+    assert 0.05 < sigma[0] < 0.11  # along: the prior's 0.1 m
+    assert sigma[1] < 0.02
 
 
 def test_no_valid_points_is_lost_not_a_crash(grid: NearestPointGrid) -> None:

@@ -8,8 +8,8 @@ import cmath
 import numpy as np
 import pytest
 
-from robot_agent.icp import _kabsch_step
 from robot_agent.icp_kernel import NO_MATCH, InlierSums, active_statistics, match_and_sum
+from robot_agent.icp_steps import kabsch_step
 from robot_agent.nearest import NearestPointGrid, build_nearest_grid
 from robot_agent.pointmap import PointMap
 
@@ -87,7 +87,7 @@ def test_step_from_the_sums_is_the_centred_kabsch_solution(seed: int) -> None:
     rot, trans = rot * cmath.exp(0.01j), trans + 0.02 - 0.01j
     index = np.empty(scan.shape[0], dtype=np.intp)
     distance = np.empty(scan.shape[0])
-    step_rot, step_trans = _kabsch_step(
+    step_rot, step_trans = kabsch_step(
         match_and_sum(grid, scan, rot, trans, GATE_M, index, distance)
     )
 
@@ -108,7 +108,7 @@ def test_step_from_the_sums_is_the_centred_kabsch_solution(seed: int) -> None:
         np.vdot(p, p).real,
         complex(np.vdot(p, moved - p)),
     )
-    got_rot, got_trans = _kabsch_step(sums)
+    got_rot, got_trans = kabsch_step(sums)
     assert abs(got_rot - motion_rot) < 1e-12
     assert abs(got_trans - motion_trans) < 1e-9
 
