@@ -7,7 +7,11 @@ result, not survey ground truth: the "error" is the disagreement with that SLAM 
 
 The localiser runs as the robot runs it: its default configuration (`IcpConfig()`, every
 check on, the see-through check on the map's free-space grid built from the even scans' rays)
-on the default nearest-point grid; `RadishEvaluation.checks` says which checks were on.
+on the default nearest-point grid; `RadishEvaluation.checks` says which checks were on. The
+guess is the localiser's motion prior (10 cm: the perturbation), kept along a degenerate
+direction (`robot_agent.icp`): such a scan is tracked ("ok, degenerate"), lost by the old rule.
+A scan ICP loses is handed to relocalisation around the guess, as the robot does
+(`robot_agent.relocalise`: accepted only when a pose wins clearly); `recovered` counts those.
 """
 
 from __future__ import annotations
@@ -24,6 +28,7 @@ from robot_agent.icp import IcpConfig, describe_checks, localise
 from robot_agent.nearest import build_nearest_grid
 from robot_agent.pointmap import PointMap, build_map
 from robot_agent.radish import read_carmen_log
+from robot_agent.relocalise import relocalise
 from robot_agent.scan import points_in_sensor
 from robot_agent.se2 import wrap_angle
 
@@ -49,6 +54,8 @@ class RadishEvaluation:
     perturbation: tuple[float, float]  # (m, rad), standard deviations of the initial guess
     checks: tuple[str, ...] = ()  # the localiser's checks, in words (`describe_checks`)
     beams: int = 0  # of the log's laser
+    degenerate: NDArray[np.bool_] | None = None  # ICP ok with the prior kept along a direction
+    recovered: NDArray[np.bool_] | None = None  # lost by ICP, then relocalised
 
 
 def run_radish_evaluation(
@@ -78,15 +85,23 @@ def run_radish_evaluation(
         odd = odd[np.linspace(0, odd.shape[0] - 1, scans).round().astype(int)]
     rng = np.random.default_rng(seed)
     noise = rng.normal(size=(odd.shape[0], 3)) * [perturbation_m, perturbation_m, perturbation_rad]
-    estimates, ok, active, iterations, seconds = [], [], [], [], []
+    estimates, ok, active, iterations, seconds, degenerate, recovered = [], [], [], [], [], [], []
     reasons: Counter[str] = Counter()
     for i, offset in zip(odd, noise, strict=True):  # one ICP per scan
         start = time.perf_counter()
         result = localise(grid, clouds[i], log.map_from_laser[i] + offset, config)
         seconds.append(time.perf_counter() - start)
-        estimates.append(result.map_from_sensor)
+        pose, back = result.map_from_sensor, False
+        if not result.ok:  # the robot relocalises around its guess
+            outcome = relocalise(grid, clouds[i], last_good=log.map_from_laser[i] + offset)
+            back = outcome.ok
+            pose = outcome.map_from_sensor if outcome.map_from_sensor is not None else pose
+        estimates.append(pose)
+        recovered.append(back)
+        degenerate.append(result.ok and result.degenerate)
         ok.append(result.ok)
-        reasons[result.lost_reason.value if result.lost_reason else "ok"] += 1
+        ok_label = "ok, degenerate (prior kept)" if result.degenerate else "ok"
+        reasons[result.lost_reason.value if result.lost_reason else ok_label] += 1
         active.append(result.active_points / max(1, result.scan_points))
         iterations.append(result.iterations)
     estimate = np.array(estimates)
@@ -105,21 +120,35 @@ def run_radish_evaluation(
         perturbation=(perturbation_m, perturbation_rad),
         checks=tuple(describe_checks(grid, config)),
         beams=log.spec.beams,
+        degenerate=np.array(degenerate),
+        recovered=np.array(recovered),
     )
 
 
 def radish_summary(evaluation: RadishEvaluation) -> dict[str, float]:
     e = evaluation
     ok = e.ok
+    degen = e.degenerate if e.degenerate is not None else np.zeros_like(ok)
+    recovered = e.recovered if e.recovered is not None else np.zeros_like(ok)
     pos_mm, head_deg = e.position_error_m * 1000, np.rad2deg(e.heading_error_rad)
     out = {
         "scans": float(ok.shape[0]),
         "map_points": float(len(e.point_map)),
         "ok_fraction": float(ok.mean()),
+        "lost_old_rule": float((~ok | degen).mean()),  # degenerate counted as lost
+        "lost_icp": float((~ok).mean()),
+        "lost_after_relocalisation": float((~ok & ~recovered).mean()),
+        "degenerate_tracked": float(degen.sum()),
         "median_ms": float(np.median(e.seconds) * 1000),
     }
     for name, values in (("position_mm", pos_mm), ("heading_deg", head_deg)):
-        for label, sel in (("ok", ok), ("all", np.ones_like(ok))):
+        for label, sel in (
+            ("ok", ok),
+            ("ok_not_degenerate", ok & ~degen),
+            ("degenerate", degen),
+            ("recovered", recovered),
+            ("all", np.ones_like(ok)),
+        ):
             v = values[sel]
             if v.size:
                 out[f"{name}_{label}_median"] = float(np.median(v))

@@ -236,14 +236,22 @@ def write_radish_report(e: RadishEvaluation, out: Path, log_name: str) -> list[P
         "|---|---|---|---|",
     ]
     for name, unit in (("position_mm", "mm"), ("heading_deg", "deg")):
-        for label in ("ok", "all"):
+        for label in ("ok", "ok_not_degenerate", "degenerate", "recovered", "all"):
             key = f"{name}_{label}"
             if f"{key}_median" in s:
+                scans = label.replace("_", " ")
                 lines.append(
-                    f"| {name.split('_')[0]} ({unit}), {label} scans | {s[key + '_median']:.2f} "
+                    f"| {name.split('_')[0]} ({unit}), {scans} scans | {s[key + '_median']:.2f} "
                     f"| {s[key + '_p90']:.2f} | {s[key + '_max']:.2f} |"
                 )
     beams = e.beams
+    lines += [
+        "",
+        f"Lost: {s['lost_icp']:.1%} by ICP ({s['degenerate_tracked']:.0f} degenerate scans "
+        f"tracked with the prior kept along the weak direction; the old rule, degenerate = lost: "
+        f"{s['lost_old_rule']:.1%}); {s['lost_after_relocalisation']:.1%} still lost after "
+        "relocalisation around the guess.",
+    ]
     lines += ["", f"Median time per scan ({beams} beams): {s['median_ms']:.2f} ms.", ""]
     files.append(_write(out / "radish-evaluation.md", "\n".join(lines)))
     return files
