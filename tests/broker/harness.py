@@ -9,6 +9,7 @@ Tests that play the robot use `Broker.clock` to wait and to heartbeat in control
 from __future__ import annotations
 
 import asyncio
+import socket
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 from dataclasses import dataclass
@@ -30,6 +31,13 @@ from site_model import Site, TcpAdapterSpec
 FAST_ADAPTER = AdapterOptions(
     connect_timeout_s=1.0, command_timeout_s=1.0, unavailable_after_s=1.0, backoff_max_s=0.5
 )
+
+
+def free_port() -> int:
+    """A TCP port on the loopback that nothing listens on now."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
 
 
 def site_on_ports(site: Site, emulator: Emulator) -> Site:

@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import asyncio
 import shutil
-import socket
 import subprocess
 import uuid
 from collections.abc import Iterator
@@ -25,22 +24,16 @@ from broker.config import LiveSettings
 from broker.live import RedisStore
 from site_model import load_site
 
-from .harness import emulated_site, make_token, running_broker, wait_for
+from .harness import emulated_site, free_port, make_token, running_broker, wait_for
 
 SITE = load_site(Path(__file__).resolve().parents[2] / "examples/paper-building/site.yaml")
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 class RedisServer:
     """A Redis server of the test's own, on a free port, that the test stops and restarts."""
 
     def __init__(self) -> None:
-        self.port = _free_port()
+        self.port = free_port()
         self.url = f"redis://127.0.0.1:{self.port}/0"
         self._process: subprocess.Popen[bytes] | None = None
 

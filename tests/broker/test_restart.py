@@ -10,7 +10,6 @@ from __future__ import annotations
 import asyncio
 import os
 import signal
-import socket
 import sys
 from pathlib import Path
 
@@ -21,15 +20,9 @@ import yaml
 from broker.db import upgrade_database
 from site_model import load_site
 
-from .harness import emulated_site, make_token, wait_for
+from .harness import emulated_site, free_port, make_token, wait_for
 
 SITE = load_site(Path(__file__).resolve().parents[2] / "examples/paper-building/site.yaml")
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 async def start_broker(
