@@ -23,7 +23,7 @@ from sqlalchemy.ext.asyncio import AsyncSession, async_sessionmaker
 
 from broker.auth.authenticator import Authenticator
 from broker.auth.exceptions import Forbidden, InvalidToken
-from broker.auth.service import OperatorRole, Principal, authenticate
+from broker.auth.service import OperatorRole, Principal
 
 
 def _sessionmaker(request: Request) -> async_sessionmaker[AsyncSession]:
@@ -78,11 +78,8 @@ async def get_principal(
     if match is None:
         raise InvalidToken("Authorization header must be 'Bearer <token>'")
     authenticator: Authenticator | None = getattr(request.app.state, "authenticator", None)
-    if authenticator is None:  # an app without the broker's lifespan (tests of the deps)
-        async with _sessionmaker(request)() as session:
-            principal = await authenticate(session, token=match.group(1))
-            await session.commit()
-        return principal
+    if authenticator is None:
+        raise RuntimeError("app.state.authenticator is not set: the lifespan did not run")
     return await authenticator.principal(match.group(1))
 
 

@@ -150,8 +150,11 @@ def test_error_tree() -> None:
 
 
 def _app(session_factory: async_sessionmaker[AsyncSession]) -> FastAPI:
+    from broker.auth.authenticator import Authenticator
+
     app = FastAPI()
     app.state.sessionmaker = session_factory
+    app.state.authenticator = Authenticator(session_factory)
 
     @app.exception_handler(AuthError)
     async def _auth_error(_request: Request, exc: AuthError) -> JSONResponse:
