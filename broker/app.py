@@ -18,7 +18,6 @@ from sqlalchemy import text
 
 from broker import errors
 from broker.auth.authenticator import Authenticator
-from broker.clock import Clock
 from broker.config import Settings, adapter_options
 from broker.db import create_engine, create_read_engine, create_sessionmaker
 from broker.elevators.router import router as elevators_router
@@ -30,7 +29,7 @@ from broker.robots.router import router as robots_router
 from broker.stream import router as events_router
 from elevator_adapters.base import ElevatorAdapter
 from elevator_adapters.factory import open_adapter
-from fleet_tasks import TaskState
+from fleet_tasks import Clock, TaskState
 from site_model import ElevatorSpec, Site
 
 log = logging.getLogger(__name__)

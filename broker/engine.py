@@ -29,7 +29,6 @@ from typing import TypeVar
 
 from sqlalchemy.ext.asyncio import AsyncSession, async_sessionmaker
 
-from broker.clock import Clock
 from broker.config import Settings, dispatch_config
 from broker.core.car import Mode
 from broker.core.dispatcher import Dispatcher
@@ -54,7 +53,7 @@ from broker.rides import service as rides
 from broker.snapshots import CarSnapshot, car_snapshot
 from broker.workers import LiveMirror, ModelSaver, send_commands
 from elevator_adapters.base import DeviceState, ElevatorAdapter
-from fleet_tasks import Supervisor
+from fleet_tasks import Clock, Supervisor
 from site_model import Site
 
 log = logging.getLogger(__name__)

@@ -16,7 +16,6 @@ from datetime import UTC, datetime
 
 from sqlalchemy.ext.asyncio import AsyncSession, async_sessionmaker
 
-from broker.clock import Clock
 from broker.core.car import Car
 from broker.core.dispatcher import Dispatcher
 from broker.core.effects import DeviceCommand, HoldDoor, PressFloor, ReleaseDoor
@@ -26,6 +25,7 @@ from broker.live import LiveStore
 from broker.snapshots import CarSnapshot
 from elevator_adapters.base import ElevatorAdapter
 from elevator_adapters.exceptions import AdapterError
+from fleet_tasks import Clock
 
 __all__ = ["LiveMirror", "ModelSaver", "send_commands"]
 

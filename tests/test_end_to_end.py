@@ -19,8 +19,8 @@ from pathlib import Path
 import httpx
 import pytest
 
-from broker.clock import Clock
 from elevator_adapters.emulator.runner import Emulator
+from fleet_tasks import Clock
 from robot_agent import procedure as proc
 from site_model import load_site
 

@@ -20,12 +20,12 @@ from fastapi import FastAPI
 
 from broker.app import create_app
 from broker.auth.service import create_credential, create_robot_credential
-from broker.clock import Clock
 from broker.config import DatabaseSettings, LeaseSettings, LiveSettings, Settings
 from broker.db import create_engine, create_sessionmaker, upgrade_database
 from elevator_adapters.base import AdapterOptions
 from elevator_adapters.emulator.runner import Emulator
 from elevator_adapters.factory import open_adapter
+from fleet_tasks import Clock
 from site_model import Site, TcpAdapterSpec
 
 FAST_ADAPTER = AdapterOptions(

@@ -11,7 +11,6 @@ from pathlib import Path
 import pytest
 from sqlalchemy.ext.asyncio import AsyncSession, async_sessionmaker
 
-from broker.clock import Clock
 from broker.core.config import DispatchConfig
 from broker.core.dispatcher import Dispatcher
 from broker.core.floors import FloorEstimator
@@ -26,6 +25,7 @@ from broker.db import (
 from broker.elevators.models import ElevatorRow
 from broker.elevators.service import CarModel, load_car_models, save_car_models
 from broker.workers import ModelSaver
+from fleet_tasks import Clock
 from site_model import load_site
 
 from ..test_end_to_end import Robot, RobotLog

@@ -19,9 +19,9 @@ from pathlib import Path
 
 import pytest
 
-from broker.clock import Clock
 from broker.config import LiveSettings
 from broker.live import RedisStore
+from fleet_tasks import Clock
 from site_model import load_site
 
 from .harness import emulated_site, free_port, make_token, running_broker, wait_for

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from broker.clock import Clock
+from fleet_tasks import Clock
 
 
 class Fake:

@@ -1,4 +1,5 @@
-"""The broker's one clock: monotonic seconds for control, wall time only to save and show.
+"""The one control clock (broker and robot agent): monotonic seconds for control, wall time
+only to save and show.
 
 Leases, door holds, time-outs and the floor estimator's trip times all run on `Clock.now()`,
 which never steps (an NTP correction moves wall time, not this). A ride's timestamps are
