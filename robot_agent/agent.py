@@ -1,0 +1,393 @@
+"""The robot agent: the paper's elevator procedure (Tables 2-4) as an async state machine.
+
+`Agent.take_elevator(origin, destination)` runs one ride on top of the pure ride procedure
+(`robot_agent.procedure.RideProcedure`): it asks the broker (`Broker`, the zenoh robot API,
+docs/robot-api.md) for the ride from the hall of the origin floor, follows the ride's
+instruction as the broker publishes it (and as it re-reads it every `Bounds.poll_s`), feeds the
+procedure what the robot's own senses say (`Body`: the door of its car from its LIDAR, the car
+crowded or not, its height from barometer and IMU), sends the procedure's reports, and carries
+out its actions on the body. It drives in or out only when the broker says ``enter``/``exit``
+**and** its own door detector reads the door fully open.
+
+Every wait is bounded (`Bounds`, in the robot's control seconds) and has a recovery:
+
+- one query to the broker: `query_timeout_s`, `query_tries` times; asked again with the same
+  request id (every query is idempotent or a read); still no answer: the ride is given up;
+- a car, at the hall: `car_wait_s`; the ride is cancelled (``no car``), the mission asks again;
+- the door fully open, told to enter: `door_wait_s`; cancelled (``door not seen open``);
+- driving into the car: `transfer_s`; it backs out to the hall, cancelled (``could not enter``);
+- ``exit``, in the car: `ride_s`; an alert for operators, and it stays (never leaves untold);
+- the door fully open, told to exit: `door_wait_s`; an alert, it keeps waiting in the car;
+- driving out of the car: `transfer_s`; an alert, it keeps trying;
+- the ride's end after ``exited``: `done_wait_s`; it goes on (the broker ends it by lease).
+
+Alerts go to `Agent.alerts` and to the broker (`Broker.alert`) for the operators' dashboard.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+from collections.abc import Awaitable, Callable
+from dataclasses import dataclass, field
+from typing import Protocol, TypeVar
+
+from pydantic import Field
+from pydantic_settings import BaseSettings, SettingsConfigDict
+
+from fleet_tasks import Clock, cancel_and_wait
+from robot_agent import procedure as proc
+
+__all__ = ["Agent", "Body", "Bounds", "Broker", "DoorSight", "RideOutcome", "RideView"]
+
+log = logging.getLogger(__name__)
+T = TypeVar("T")
+
+
+class Bounds(BaseSettings):
+    """How long each wait may last (control seconds) and how often the agent acts; each can be
+    set in the environment as ``ROBOT_AGENT_<NAME>`` (docs/robot-agent.md)."""
+
+    model_config = SettingsConfigDict(env_prefix="ROBOT_AGENT_", frozen=True, extra="ignore")
+
+    period_s: float = Field(0.1, gt=0, le=5, description="one step of the state machine")
+    poll_s: float = Field(1.0, gt=0, le=60, description="the ride re-read without a publication")
+    heartbeat_s: float = Field(3.0, gt=0, le=60, description="a third of the default lease")
+    query_timeout_s: float = Field(3.0, gt=0, le=60, description="one query to the broker")
+    query_tries: int = Field(5, ge=1, le=100, description="tries of one query")
+    car_wait_s: float = Field(300.0, gt=0, description="at the hall, for a car")
+    door_wait_s: float = Field(20.0, gt=0, description="told to move, for the door fully open")
+    transfer_s: float = Field(45.0, gt=0, description="driving into or out of the car")
+    ride_s: float = Field(600.0, gt=0, description="in the car, for `exit`")
+    done_wait_s: float = Field(30.0, gt=0, description="after `exited`, for the ride's end")
+
+
+class RideView(Protocol):
+    """A ride as the broker reports it (`robot_agent.link.RideInfo`)."""
+
+    @property
+    def id(self) -> str: ...
+    @property
+    def state(self) -> str: ...
+    @property
+    def instruction(self) -> str: ...
+    @property
+    def elevator_id(self) -> str | None: ...
+    @property
+    def destination(self) -> str: ...
+
+
+class Broker(Protocol):
+    """What the agent needs of the broker: `robot_agent.link.BrokerLink`."""
+
+    async def request_ride(
+        self, client_request_id: str, origin: str, destination: str, *, at_hall: bool = ...
+    ) -> tuple[RideView, bool]: ...
+    async def ride(self, ride_id: str) -> RideView: ...
+    async def progress(self, ride_id: str, progress: str) -> RideView: ...
+    async def observe(self, ride_id: str, kind: str, value: float | None = ...) -> RideView: ...
+    async def cancel(self, ride_id: str, reason: str) -> RideView: ...
+    async def heartbeat(self) -> object: ...
+    def latest(self, ride_id: str) -> RideView | None: ...
+
+
+class DoorSight(Protocol):
+    """The door as the robot's own detector reads it (`robot_agent.senses.DoorView`)."""
+
+    @property
+    def open(self) -> bool: ...  # fully open, debounced
+    @property
+    def ajar(self) -> bool | None: ...  # open at least two thirds (True), closed (False), else None
+    @property
+    def crowded(self) -> bool: ...
+
+
+class Body(Protocol):
+    """The robot's base and senses, simulated (`robot_agent.sim_robot.SimRobot`) or real."""
+
+    @property
+    def floor(self) -> str: ...
+    @property
+    def at_waypoint(self) -> str | None: ...  # the named waypoint it stands at, if any
+    async def drive_to_waypoint(self, waypoint: str) -> bool: ...  # on its floor; False: blocked
+    async def drive_into(self, elevator_id: str) -> bool: ...
+    async def drive_out_of(self, elevator_id: str) -> bool: ...
+    async def turn_to_door(self, elevator_id: str) -> None: ...
+    def door(self, elevator_id: str) -> DoorSight | None: ...
+    def height_m(self) -> float | None: ...
+    def hall_waypoint(self, elevator_id: str) -> str: ...
+
+
+@dataclass
+class RideOutcome:
+    ride_id: str | None
+    state: str  # the ride's last state (completed, cancelled, failed, expired, ...)
+    entered: bool = False
+    exited: bool = False
+    reason: str = ""
+
+    @property
+    def completed(self) -> bool:
+        return self.state == "completed"
+
+
+@dataclass
+class _Ride:
+    """One ride in progress: the procedure and its timers."""
+
+    view: RideView
+    procedure: proc.RideProcedure
+    phase_since: float
+    waiting_since: float | None = None  # a drive waiting for the door to open fully
+    drive: asyncio.Task[bool] | None = None
+    pending: proc.Action | None = None
+    arrived: bool = False
+    entered: bool = False
+    exited: bool = False
+    polled_at: float = 0.0
+    alerted: set[str] = field(default_factory=set)
+
+
+class GaveUp(Exception):
+    """The ride is abandoned; the message says why."""
+
+
+class Agent:
+    def __init__(
+        self,
+        robot_id: str,
+        broker: Broker,
+        body: Body,
+        clock: Clock,
+        bounds: Bounds | None = None,
+        *,
+        on_alert: Callable[[str], Awaitable[None]] | None = None,
+    ) -> None:
+        self.robot_id, self.broker, self.body, self.clock = robot_id, broker, body, clock
+        self.bounds = bounds or Bounds()
+        self.alerts: list[str] = []
+        self.status = "idle"
+        self._on_alert = on_alert
+        self._requests = 0
+        self._beat_at = float("-inf")
+
+    # -- one ride -------------------------------------------------------------------------
+    async def take_elevator(self, origin: str, destination: str) -> RideOutcome:
+        """Ride from the hall of `origin` (the robot is there) to `destination`."""
+        self._requests += 1
+        request_id = f"{self.robot_id}-{int(self.clock.to_wall(self.clock.now()))}-{self._requests}"
+        try:
+            view, _ = await self._query(
+                lambda: self.broker.request_ride(request_id, origin, destination, at_hall=True)
+            )
+        except GaveUp as exc:
+            return RideOutcome(None, "not_requested", reason=str(exc))
+        procedure, _ = proc.RideProcedure.start(at_hall=True)
+        ride = _Ride(view, procedure, phase_since=self.clock.now())
+        self.status = f"ride {view.id}: {procedure.phase}"
+        try:
+            return await self._follow(ride)
+        finally:
+            if ride.drive is not None:
+                await cancel_and_wait(ride.drive)
+
+    async def _follow(self, ride: _Ride) -> RideOutcome:
+        while True:
+            await self.clock.sleep(self.bounds.period_s)
+            now = self.clock.now()
+            await self._keep_alive(now)
+            await self._refresh(ride, now)
+            before = ride.procedure.phase
+            ride.procedure, output = ride.procedure.step(self._ride_view(ride), self._seen(ride))
+            ride.arrived = False
+            if ride.procedure.phase is not before:
+                ride.phase_since, ride.waiting_since = now, None
+                self.status = f"ride {ride.view.id}: {ride.procedure.phase}"
+            try:
+                for report in output.reports:
+                    await self._report(ride, report)
+                for action in output.actions:
+                    ride.pending = action
+                await self._act(ride, now)
+                if ride.procedure.phase is proc.Phase.over:
+                    return await self._over(ride)
+                await self._bounds(ride, now)
+            except GaveUp as exc:
+                return await self._give_up(ride, str(exc))
+
+    def _ride_view(self, ride: _Ride) -> proc.RideView:
+        try:
+            instruction = proc.Instruction(ride.view.instruction)
+        except ValueError:  # an instruction of a newer broker: wait as told nothing new
+            instruction = proc.Instruction.wait_at_hall
+        return proc.RideView(instruction, ride.view.state)
+
+    def _seen(self, ride: _Ride) -> proc.Seen:
+        car = ride.view.elevator_id
+        sight = self.body.door(car) if car else None
+        at_its_door = ride.procedure.phase is not proc.Phase.at_hall or (
+            car is not None and self.body.at_waypoint == self.body.hall_waypoint(car)
+        )
+        return proc.Seen(
+            door_open=sight.ajar if sight is not None and at_its_door else None,
+            arrived=ride.arrived,
+            crowded=bool(sight and sight.crowded and sight.open),
+            height_m=self.body.height_m(),
+        )
+
+    async def _refresh(self, ride: _Ride, now: float) -> None:
+        """The ride as last published, re-read from the broker every `poll_s`."""
+        published = self.broker.latest(ride.view.id)
+        if published is not None:
+            ride.view = published
+        if now - ride.polled_at >= self.bounds.poll_s:
+            ride.polled_at = now
+            try:
+                ride.view = await self._query(lambda: self.broker.ride(ride.view.id))
+            except GaveUp as exc:
+                await self._alert(ride, "unreachable", f"cannot read ride {ride.view.id}: {exc}")
+
+    async def _report(self, ride: _Ride, report: proc.Report) -> None:
+        ride_id = ride.view.id
+        if isinstance(report, proc.ProgressReport):
+            progress = report.progress.value
+            ride.view = await self._query(lambda: self.broker.progress(ride_id, progress))
+            ride.entered |= report.progress is proc.Progress.entered
+            ride.exited |= report.progress is proc.Progress.exited
+        else:
+            kind, value = report.observation.value, report.value
+            ride.view = await self._query(lambda: self.broker.observe(ride_id, kind, value))
+
+    async def _act(self, ride: _Ride, now: float) -> None:
+        """Start the pending action once it may start; note a finished drive."""
+        if ride.drive is not None and ride.drive.done():
+            ok = ride.drive.result()
+            ride.drive = None
+            if ok:
+                ride.arrived = True
+            elif ride.procedure.phase is proc.Phase.entering:
+                await self.body.drive_out_of(ride.view.elevator_id or "")
+                raise GaveUp("could not enter the car")
+            else:
+                await self._alert(ride, "blocked", "blocked driving out of the car; trying again")
+                ride.pending = proc.DriveTo(proc.Waypoint.outside)
+        action = ride.pending
+        if action is None or ride.drive is not None:
+            await self._reposition(ride)
+            return
+        car = ride.view.elevator_id or ""
+        if isinstance(action, proc.TurnToDoor):
+            ride.pending = None
+            await self.body.turn_to_door(car)
+            return
+        sight = self.body.door(car)
+        if sight is None or not sight.open:  # never into or out of a door not fully open
+            ride.waiting_since = ride.waiting_since if ride.waiting_since is not None else now
+            return
+        ride.pending, ride.waiting_since = None, None
+        if action.waypoint is proc.Waypoint.inside:
+            ride.drive = asyncio.create_task(self.body.drive_into(car))
+        else:
+            ride.drive = asyncio.create_task(self.body.drive_out_of(car))
+
+    async def _reposition(self, ride: _Ride) -> None:
+        """At the hall: the broker gave it a car whose door is elsewhere in the hall."""
+        car = ride.view.elevator_id
+        if ride.procedure.phase is not proc.Phase.at_hall or car is None or ride.drive is not None:
+            return
+        waypoint = self.body.hall_waypoint(car)
+        if self.body.at_waypoint != waypoint:
+            ride.drive = asyncio.create_task(self.body.drive_to_waypoint(waypoint))
+
+    async def _bounds(self, ride: _Ride, now: float) -> None:
+        b, phase = self.bounds, ride.procedure.phase
+        in_phase = now - ride.phase_since
+        waiting = now - ride.waiting_since if ride.waiting_since is not None else 0.0
+        if phase is proc.Phase.at_hall:
+            if ride.view.instruction != "enter" and in_phase > b.car_wait_s:
+                raise GaveUp(f"no car in {b.car_wait_s:g} s")
+        elif phase is proc.Phase.entering:
+            if ride.pending is not None and waiting > b.door_wait_s:
+                raise GaveUp(f"door not seen open in {b.door_wait_s:g} s")
+            if ride.drive is not None and in_phase > b.transfer_s:
+                await cancel_and_wait(ride.drive)
+                ride.drive = None
+                await self.body.drive_out_of(ride.view.elevator_id or "")
+                raise GaveUp(f"could not enter the car in {b.transfer_s:g} s")
+        elif phase is proc.Phase.inside:
+            if ride.pending is not None and waiting > b.door_wait_s:
+                await self._alert(ride, "exit_door", "told to exit, the door is not open")
+            elif in_phase > b.ride_s:
+                await self._alert(ride, "ride", f"no exit after {b.ride_s:g} s in the car")
+        elif phase is proc.Phase.exiting and in_phase > b.transfer_s:
+            await self._alert(ride, "exiting", f"not out of the car after {b.transfer_s:g} s")
+        elif phase is proc.Phase.out and in_phase > b.done_wait_s:
+            ride.procedure = proc.RideProcedure(proc.Phase.over)
+
+    async def _over(self, ride: _Ride) -> RideOutcome:
+        reason = ""
+        if ride.procedure.stranded:  # the broker ended the ride with the robot in the car
+            reason = f"ride ended ({ride.view.state}) with the robot in the car"
+            await self._alert(ride, "stranded", reason)
+        return RideOutcome(ride.view.id, ride.view.state, ride.entered, ride.exited, reason)
+
+    async def _give_up(self, ride: _Ride, reason: str) -> RideOutcome:
+        log.warning("%s: giving ride %s up: %s", self.robot_id, ride.view.id, reason)
+        try:
+            ride.view = await self._query(
+                lambda: self.broker.cancel(ride.view.id, f"robot gave up: {reason}")
+            )
+        except GaveUp as exc:
+            await self._alert(ride, "cancel", f"cannot cancel ride {ride.view.id}: {exc}")
+        return RideOutcome(ride.view.id, ride.view.state, ride.entered, ride.exited, reason)
+
+    # -- the broker -----------------------------------------------------------------------
+    async def _keep_alive(self, now: float) -> None:
+        if now - self._beat_at < self.bounds.heartbeat_s:
+            return
+        self._beat_at = now
+        try:
+            await self.clock_bound(self.broker.heartbeat())
+        except Exception as exc:  # the next step tries again; the lease outlives a few misses
+            log.info("%s: heartbeat failed: %s", self.robot_id, exc)
+
+    async def clock_bound(self, call: Awaitable[T]) -> T:
+        return await asyncio.wait_for(call, self.bounds.query_timeout_s / self.clock.speedup)
+
+    async def _query(self, call: Callable[[], Awaitable[T]]) -> T:
+        """A query, asked again on a lost answer (every query is idempotent or re-readable);
+        an error answer of the broker is final and raised."""
+        last: Exception | None = None
+        for attempt in range(self.bounds.query_tries):
+            try:
+                return await self.clock_bound(call())
+            except (TimeoutError, ConnectionError) as exc:
+                last = exc
+            except Exception as exc:
+                if not _transient(exc):
+                    raise GaveUp(f"the broker refused: {exc}") from exc
+                last = exc
+            await self.clock.sleep(min(0.5 * 2**attempt, 5.0))
+        raise GaveUp(f"no answer after {self.bounds.query_tries} tries: {last}")
+
+    async def _alert(self, ride: _Ride | None, key: str, message: str) -> None:
+        if ride is not None:
+            if key in ride.alerted:
+                return
+            ride.alerted.add(key)
+        text = f"{self.robot_id}: {message}"
+        log.warning("alert: %s", text)
+        self.alerts.append(text)
+        if self._on_alert is not None:
+            try:
+                await self._on_alert(text)
+            except Exception as exc:
+                log.info("%s: alert not delivered: %s", self.robot_id, exc)
+
+
+def _transient(exc: Exception) -> bool:
+    """An error a second try may not meet: the broker unreachable or overloaded."""
+    code = getattr(exc, "code", None)
+    return code in (None, "storage_unavailable", "overloaded", "unreachable") and not isinstance(
+        exc, ValueError
+    )
