@@ -1,6 +1,6 @@
 """Ground truth of an emulated car on zenoh, for the robot simulator and for tests.
 
-Key ``sim/<site>/elevators/<elevator_id>/truth``, JSON
+Key ``sim/<site>/elevators/<elevator_id>/truth`` (`site_model.keys.truth_key`), JSON
 ``{"t", "floor", "position_m", "door_fraction", "moving", "direction"}`` (``t`` is simulated
 seconds since the emulator started), at ``rate_hz`` and on every change. Nothing outside
 simulation reads it; the broker never does.
@@ -13,14 +13,11 @@ import logging
 from typing import Any
 
 from elevator_adapters.emulator.car import Car
+from site_model.keys import truth_key
 
-__all__ = ["TruthPublisher", "truth_key", "truth_of"]
+__all__ = ["TruthPublisher", "truth_of"]
 
 log = logging.getLogger(__name__)
-
-
-def truth_key(site: str, elevator_id: str) -> str:
-    return f"sim/{site}/elevators/{elevator_id}/truth"
 
 
 def truth_of(car: Car) -> dict[str, Any]:

@@ -18,9 +18,9 @@ import zenoh
 
 from elevator_adapters.base import AdapterHealth, DeviceState
 from elevator_adapters.emulator.runner import Emulator
-from elevator_adapters.emulator.truth import truth_key
 from elevator_adapters.tcp import TcpAdapter
 from site_model import Site, TcpAdapterSpec
+from site_model.keys import truth_key
 from tests.elevator_adapters.conftest import FAST, free_port, with_elevator
 
 Truth = dict[str, Any]
