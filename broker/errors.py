@@ -1,6 +1,7 @@
-"""The one place where errors become HTTP answers.
+"""The one place where errors become answers: `error_of` gives the status and the error object
+of every error the API knows, for REST (`install`) and for zenoh (`broker.robot_api`) alike.
 
-Every error body has the same shape::
+Every REST error body has the same shape::
 
     {"error": {"code": "illegal_transition", "message": "ride ... is riding: ...",
                "state": "riding"}}
@@ -21,6 +22,7 @@ Two layers, one style each:
 
 from __future__ import annotations
 
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 from fastapi import FastAPI, Request
@@ -190,55 +192,78 @@ def _allowed_methods(request: Request) -> list[str]:
     return sorted(methods)
 
 
+def error_of(exc: BaseException) -> tuple[int, dict[str, object]] | None:
+    """The status and the error object (``{"code", "message", ...}``) of an error the API
+    answers clearly, whichever transport asked (REST here, zenoh in `broker.robot_api`); None
+    for anything else (a bug: 500)."""
+    if isinstance(exc, AuthError):
+        code = "unauthorized" if exc.status_code == 401 else "forbidden"
+        return exc.status_code, {"code": code, "message": exc.message}
+    if isinstance(exc, ApiError):
+        return exc.status, _inner(exc.body())
+    if isinstance(exc, NotStored):
+        if exc.transient:
+            return 503, {"code": "storage_unavailable", "message": str(exc)}
+        return 500, {"code": "not_stored", "message": str(exc)}
+    if isinstance(exc, sa.DBAPIError | sa.TimeoutError):
+        if not is_transient(exc):
+            return None
+        message = f"the database is busy or unreachable ({type(exc).__name__}); try again"
+        return 503, {"code": "storage_unavailable", "message": message}
+    if isinstance(exc, domain.DomainError):
+        for kind, status, code in _DOMAIN_STATUS:
+            if isinstance(exc, kind):
+                extra = {"state": exc.state} if isinstance(exc, domain.IllegalTransition) else {}
+                return status, {"code": code, "message": str(exc), **extra}
+        return 400, {"code": "domain_error", "message": str(exc)}
+    return None
+
+
+def invalid_request(errors: Sequence[Mapping[str, Any]]) -> dict[str, object]:
+    """The 422 error object of validation errors (pydantic's, each with ``loc`` starting with
+    where the value was: ``body``, ``path``, ``query``): one entry per bad field."""
+    fields = [
+        {
+            "loc": [str(p) for p in err["loc"]],
+            "field": ".".join(str(p) for p in err["loc"][1:]) or str(err["loc"][0]),
+            "message": err["msg"],
+        }
+        for err in errors
+    ]
+    summary = "; ".join(f"{f['field']}: {f['message']}" for f in fields)
+    return {"code": "invalid_request", "message": summary, "fields": fields}
+
+
+def _inner(body: dict[str, object]) -> dict[str, object]:
+    inner = body["error"]
+    assert isinstance(inner, dict)
+    return inner
+
+
 def install(app: FastAPI) -> None:
     app.add_middleware(BodyLimit)
 
     @app.exception_handler(AuthError)
-    async def _auth(_: Request, exc: AuthError) -> JSONResponse:
-        code = "unauthorized" if exc.status_code == 401 else "forbidden"
-        headers = {"WWW-Authenticate": "Bearer"} if exc.status_code == 401 else None
-        return JSONResponse(error_body(code, exc.message), exc.status_code, headers=headers)
-
     @app.exception_handler(ApiError)
-    async def _api(_: Request, exc: ApiError) -> JSONResponse:
-        return JSONResponse(exc.body(), exc.status)
-
     @app.exception_handler(NotStored)
-    async def _not_stored(_: Request, exc: NotStored) -> JSONResponse:
-        if exc.transient:
-            body = error_body("storage_unavailable", str(exc))
-            return JSONResponse(body, 503, headers={"Retry-After": "1"})
-        return JSONResponse(error_body("not_stored", str(exc)), 500)
-
     @app.exception_handler(sa.DBAPIError)
     @app.exception_handler(sa.TimeoutError)
-    async def _database(_: Request, exc: Exception) -> JSONResponse:
-        if not is_transient(exc):
-            raise exc
-        message = f"the database is busy or unreachable ({type(exc).__name__}); try again"
-        body = error_body("storage_unavailable", message)
-        return JSONResponse(body, 503, headers={"Retry-After": "1"})
-
     @app.exception_handler(domain.DomainError)
-    async def _domain(_: Request, exc: domain.DomainError) -> JSONResponse:
-        for kind, status, code in _DOMAIN_STATUS:
-            if isinstance(exc, kind):
-                extra = {"state": exc.state} if isinstance(exc, domain.IllegalTransition) else {}
-                return JSONResponse(error_body(code, str(exc), **extra), status)
-        return JSONResponse(error_body("domain_error", str(exc)), 400)
+    async def _known(_: Request, exc: Exception) -> JSONResponse:
+        found = error_of(exc)
+        if found is None:
+            raise exc
+        status, error = found
+        headers = None
+        if status == 401:
+            headers = {"WWW-Authenticate": "Bearer"}
+        elif error["code"] == "storage_unavailable":
+            headers = {"Retry-After": "1"}
+        return JSONResponse({"error": error}, status, headers=headers)
 
     @app.exception_handler(RequestValidationError)
     async def _validation(_: Request, exc: RequestValidationError) -> JSONResponse:
-        fields = [
-            {
-                "loc": [str(p) for p in err["loc"]],
-                "field": ".".join(str(p) for p in err["loc"][1:]) or str(err["loc"][0]),
-                "message": err["msg"],
-            }
-            for err in exc.errors()
-        ]
-        summary = "; ".join(f"{f['field']}: {f['message']}" for f in fields)
-        return JSONResponse(error_body("invalid_request", summary, fields=fields), 422)
+        return JSONResponse({"error": invalid_request(exc.errors())}, 422)
 
     @app.exception_handler(StarletteHTTPException)
     async def _http(request: Request, exc: StarletteHTTPException) -> JSONResponse:
