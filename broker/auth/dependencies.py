@@ -23,7 +23,7 @@ from sqlalchemy.ext.asyncio import AsyncSession, async_sessionmaker
 
 from broker.auth.authenticator import Authenticator
 from broker.auth.exceptions import Forbidden, InvalidToken
-from broker.auth.service import OperatorRole, Principal
+from broker.auth.service import OperatorRole, Principal, admit_robot_or_operator
 
 
 def _sessionmaker(request: Request) -> async_sessionmaker[AsyncSession]:
@@ -102,8 +102,7 @@ def require_robot_or_operator(role: OperatorRole) -> Callable[..., Awaitable[Pri
     """
 
     async def dependency(principal: Annotated[Principal, Depends(get_principal)]) -> Principal:
-        if not (principal.is_robot or principal.allows(role)):
-            raise Forbidden(f"a robot or role {role!r} or higher needed")
+        admit_robot_or_operator(principal, role)
         return principal
 
     return dependency

@@ -192,3 +192,10 @@ def authorize_robot(principal: Principal, *, robot_id: str, operator_role: Opera
             raise Forbidden(f"robot {principal.subject!r} cannot act for robot {robot_id!r}")
     elif not principal.allows(operator_role):
         raise Forbidden(f"role {operator_role!r} or higher needed")
+
+
+def admit_robot_or_operator(principal: Principal, role: OperatorRole) -> None:
+    """Any robot, and operators with at least `role`; `Forbidden` otherwise. Whether a robot
+    may touch a given ride or robot is `authorize_robot`'s check, later."""
+    if not (principal.is_robot or principal.allows(role)):
+        raise Forbidden(f"a robot or role {role!r} or higher needed")

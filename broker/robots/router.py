@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-from datetime import timedelta
 from typing import Annotated
 
 from fastapi import APIRouter, Depends, status
@@ -18,11 +17,11 @@ from broker.auth.dependencies import (
     require_robot_or_operator,
 )
 from broker.auth.service import Principal, authorize_robot, create_robot_credential
-from broker.db import utcnow
 from broker.engine import Engine
 from broker.errors import ERROR_RESPONSES, Conflict
 from broker.rides.schemas import RideOut
 from broker.rides.service import to_datetime
+from broker.robots import service as robots
 from broker.robots.models import RobotRow
 from broker.robots.schemas import HeartbeatOut, RobotCreate, RobotCreated, RobotOut
 from broker.robots.service import registered_robot
@@ -33,7 +32,6 @@ router = APIRouter(prefix="/robots", tags=["robots"], responses=ERROR_RESPONSES)
 Session = Annotated[AsyncSession, Depends(get_session)]
 Reader = Annotated[AsyncSession, Depends(get_reader)]
 Broker = Annotated[Engine, Depends(get_engine)]
-HEARTBEAT_WRITE_EVERY = timedelta(seconds=30)  # the lease is in memory; the row is bookkeeping
 
 
 def _out(row: RobotRow, engine: Engine) -> RobotOut:
@@ -102,15 +100,7 @@ async def heartbeat(
     engine: Broker,
     principal: Annotated[Principal, Depends(require_robot_or_operator("admin"))],
 ) -> HeartbeatOut:
-    authorize_robot(principal, robot_id=robot_id, operator_role="admin")
-    row = await registered_robot(session, robot_id)
-    now = utcnow()
-    if row.last_heartbeat_at is None or now - row.last_heartbeat_at >= HEARTBEAT_WRITE_EVERY:
-        row.last_heartbeat_at = now
-        await session.commit()
-    await session.close()  # no connection is held while the engine works
-    lease = await engine.heartbeat(robot_id=robot_id)
-    _, active = engine.robot(robot_id)
+    lease, active = await robots.heartbeat(engine, session, principal, robot_id)
     return HeartbeatOut(
         robot_id=robot_id,
         lease_expires_at=to_datetime(lease),

@@ -1,11 +1,22 @@
-"""Robots in the database."""
+"""Robots in the database, and a robot's heartbeat (for REST and zenoh alike)."""
 
 from __future__ import annotations
 
+from datetime import timedelta
+from typing import TYPE_CHECKING
+
 from sqlalchemy.ext.asyncio import AsyncSession
 
+from broker.auth.service import Principal, authorize_robot
+from broker.core.ride import Ride
+from broker.db import utcnow
 from broker.errors import NotFound
 from broker.robots.models import RobotRow
+
+if TYPE_CHECKING:
+    from broker.engine import Engine
+
+HEARTBEAT_WRITE_EVERY = timedelta(seconds=30)  # the lease is in memory; the row is bookkeeping
 
 
 async def registered_robot(session: AsyncSession, robot_id: str) -> RobotRow:
@@ -14,3 +25,21 @@ async def registered_robot(session: AsyncSession, robot_id: str) -> RobotRow:
     if row is None:
         raise NotFound("robot", robot_id)
     return row
+
+
+async def heartbeat(
+    engine: Engine, session: AsyncSession, principal: Principal, robot_id: str
+) -> tuple[float, Ride | None]:
+    """Renew the robot's lease: when it now expires (Unix time) and the robot's live ride.
+    A robot beats for itself, an admin for any registered robot; `session` writes the
+    bookkeeping time and is closed before the engine runs."""
+    authorize_robot(principal, robot_id=robot_id, operator_role="admin")
+    row = await registered_robot(session, robot_id)
+    now = utcnow()
+    if row.last_heartbeat_at is None or now - row.last_heartbeat_at >= HEARTBEAT_WRITE_EVERY:
+        row.last_heartbeat_at = now
+        await session.commit()
+    await session.close()  # no connection is held while the engine works
+    lease = await engine.heartbeat(robot_id=robot_id)
+    _, active = engine.robot(robot_id)
+    return lease, active
