@@ -12,6 +12,7 @@ import logging
 from collections.abc import AsyncIterator, Callable, Mapping
 from contextlib import asynccontextmanager
 
+import zenoh
 from fastapi import APIRouter, FastAPI
 from fastapi.responses import JSONResponse
 from sqlalchemy import text
@@ -26,6 +27,8 @@ from broker.engine import Engine
 from broker.events import EventBus
 from broker.live import LiveStore, MemoryStore, RedisStore
 from broker.rides.router import router as rides_router
+from broker.robot_api.service import RobotApi
+from broker.robot_api.transport import ZenohApi, open_session
 from broker.robots.router import router as robots_router
 from broker.stream import router as events_router
 from elevator_adapters.base import ElevatorAdapter
@@ -45,9 +48,12 @@ def create_app(
     adapter_factory: AdapterFactory | None = None,
     store: LiveStore | None = None,
     clock: Clock | None = None,
+    zenoh_session: zenoh.Session | None = None,
 ) -> FastAPI:
     """The broker's app. `clock` is the control clock (`Clock(speedup=...)` for runs against
-    an emulator running faster than real time)."""
+    an emulator running faster than real time). The robot API is served on `zenoh_session`
+    (the caller's, left open), else on a session of the app's own when
+    ``settings.zenoh.enabled``."""
     options = adapter_options(settings)
     factory = adapter_factory or (lambda spec: open_adapter(spec, options=options))
 
@@ -92,12 +98,34 @@ def create_app(
         app.state.store = live
         app.state.engine = engine
         app.state.site = site
+        own_session = zenoh_session is None and settings.zenoh.enabled
+        session = open_session(settings.zenoh) if own_session else zenoh_session
+        robot_api = None
+        if session is not None:
+            api = RobotApi(
+                site_name=site.name,
+                engine=engine,
+                authenticator=authenticator,
+                readers=readers,
+                writer=sessionmaker,
+                max_payload_bytes=settings.zenoh.max_payload_bytes,
+            )
+            robot_api = ZenohApi(session, api, bus, list(adapters))
+            await robot_api.start()
         await engine.start()
         engine.supervisor.spawn("token-usage", authenticator.run)
+        if robot_api is not None:
+            robot_api.serve()
         try:
             yield
         finally:
+            if robot_api is not None:
+                await robot_api.stop_serving()
             await engine.stop()
+            if robot_api is not None:
+                await robot_api.aclose()
+            if own_session and session is not None:
+                session.close()
             await authenticator.flush()
             await live.aclose()
             await db.dispose()
@@ -159,29 +187,36 @@ async def _readiness(app: FastAPI) -> tuple[dict[str, object], int]:
 
 def serve(settings: Settings, site: Site, *, host: str, port: int, emulate: bool = False) -> None:
     """Run the broker with uvicorn until interrupted; with `emulate`, the site's elevators
-    run emulated in the same process (with `settings.emulator`)."""
+    run emulated in the same process (with `settings.emulator`), their ground truth on the
+    broker's zenoh session."""
     import uvicorn
 
     logging.basicConfig(
         level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s"
     )
-    server = uvicorn.Server(
-        # asyncio's own loop, the one the tests run on (the emulator's device server and the
-        # event stream's buffer limits are not what uvloop's transports expect); httptools
-        # parses HTTP
-        uvicorn.Config(
-            create_app(settings, site), host=host, port=port, log_level="info", loop="asyncio"
-        )
-    )
-    if not emulate:
-        server.run()
-        return
+    # opened here, before anything starts, so that a taken port stops `serve` with one line
+    # (`ZenohUnavailable`); the emulated cars publish their ground truth on it too
+    session = open_session(settings.zenoh) if settings.zenoh.enabled else None
+    app = create_app(settings, site, zenoh_session=session)
+    # asyncio's own loop, the one the tests run on (the emulator's device server and the event
+    # stream's buffer limits are not what uvloop's transports expect); httptools parses HTTP
+    config = uvicorn.Config(app, host=host, port=port, log_level="info", loop="asyncio")
+    server = uvicorn.Server(config)
 
     async def main() -> None:
         from elevator_adapters.emulator.runner import Emulator
 
         options = settings.emulator
-        async with Emulator(site, seed=options.seed, people_rate=options.people_rate):
+        async with Emulator(
+            site, seed=options.seed, people_rate=options.people_rate, zenoh_session=session
+        ):
             await server.serve()
 
-    asyncio.run(main())
+    try:
+        if emulate:
+            asyncio.run(main())
+        else:
+            server.run()
+    finally:
+        if session is not None:
+            session.close()

@@ -255,10 +255,13 @@ def _serve(args: argparse.Namespace) -> int:
     _run(upgrade_database(settings.database.url))
 
     from broker import app  # lazily: the app pulls in FastAPI and the whole broker
+    from broker.robot_api.transport import ZenohUnavailable
     from elevator_adapters.exceptions import EmulatorError
 
     try:
         app.serve(settings, site, host=args.host, port=args.port, emulate=args.emulate)
     except EmulatorError as exc:  # e.g. a device port already taken
         raise CommandError(f"cannot emulate the elevators: {exc}") from exc
+    except ZenohUnavailable as exc:  # e.g. the robot API's port already taken
+        raise CommandError(str(exc)) from exc
     return 0

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 from functools import lru_cache
 from pathlib import Path
-from typing import Literal
+from typing import Annotated, Literal
 
 from pydantic import BaseModel, Field
 from pydantic_settings import BaseSettings, SettingsConfigDict
@@ -22,6 +22,8 @@ from broker.core.holds import HoldCaps
 from elevator_adapters.base import AdapterOptions
 
 DEFAULT_DATA_DIR = Path("data")
+# a zenoh endpoint, e.g. tcp/127.0.0.1:7447 (protocol/address)
+Endpoint = Annotated[str, Field(pattern=r"^[a-z0-9]+/[^\s]+$", max_length=256)]
 
 
 class _Group(BaseModel):
@@ -145,6 +147,26 @@ class EventSettings(_Group):
     )
 
 
+class ZenohSettings(_Group):
+    """The robot API over zenoh (docs/robot-api.md): the broker's own zenoh session."""
+
+    enabled: bool = Field(default=True, description="serve the robot API on zenoh")
+    mode: Literal["peer", "client"] = Field(
+        default="peer", description="peer: an embedded peer robots connect to; client: via a router"
+    )
+    listen: list[Endpoint] = Field(
+        default_factory=lambda: ["tcp/127.0.0.1:7447"],
+        description="endpoints the peer listens on (unused in client mode)",
+    )
+    connect: list[Endpoint] = Field(
+        default_factory=list, description="endpoints to connect to (a zenoh router's)"
+    )
+    multicast_scouting: bool = Field(default=False, description="find peers by multicast")
+    max_payload_bytes: int = Field(
+        default=64 * 1024, ge=1024, le=16 * 1024 * 1024, description="a larger query is refused"
+    )
+
+
 class Settings(BaseSettings):
     model_config = SettingsConfigDict(
         env_prefix="BROKER_", env_nested_delimiter="__", extra="ignore"
@@ -159,6 +181,7 @@ class Settings(BaseSettings):
     adapters: AdapterSettings = Field(default_factory=AdapterSettings)
     emulator: EmulatorSettings = Field(default_factory=EmulatorSettings)
     events: EventSettings = Field(default_factory=EventSettings)
+    zenoh: ZenohSettings = Field(default_factory=ZenohSettings)
 
 
 @lru_cache

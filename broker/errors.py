@@ -91,6 +91,24 @@ class InvalidInput(ApiError):
         return error_body(self.code, f"{self.field}: {self}", fields=fields)
 
 
+class PayloadTooLarge(ApiError):
+    """A request body (REST) or query payload (zenoh) over its limit (HTTP 413)."""
+
+    status, code = 413, "payload_too_large"
+
+    def __init__(self, limit: int) -> None:
+        super().__init__(f"the body is over {limit} bytes")
+
+
+class UnknownKey(ApiError):
+    """A zenoh query on a key the robot API does not have (the REST API's unknown path)."""
+
+    status, code = 404, "unknown_key"
+
+    def __init__(self, key: str) -> None:
+        super().__init__(f"no robot API query at {key!r} (docs/robot-api.md lists them)")
+
+
 def error_body(code: str, message: str, **extra: object) -> dict[str, object]:
     return {"error": {"code": code, "message": message, **extra}}
 
@@ -175,8 +193,7 @@ class _BodyTooLarge(Exception):
 
 
 async def _too_large(send: Send) -> None:
-    body = error_body("payload_too_large", f"the body is over {MAX_BODY_BYTES} bytes")
-    response = JSONResponse(body, 413)
+    response = JSONResponse(PayloadTooLarge(MAX_BODY_BYTES).body(), 413)
     await send({"type": "http.response.start", "status": 413, "headers": response.raw_headers})
     await send({"type": "http.response.body", "body": response.body})
 

@@ -21,7 +21,7 @@ from fastapi import FastAPI
 from broker.app import create_app
 from broker.auth.service import create_credential, create_robot_credential
 from broker.clock import Clock
-from broker.config import DatabaseSettings, LeaseSettings, LiveSettings, Settings
+from broker.config import DatabaseSettings, LeaseSettings, LiveSettings, Settings, ZenohSettings
 from broker.db import create_engine, create_sessionmaker, upgrade_database
 from elevator_adapters.base import AdapterOptions
 from elevator_adapters.emulator.runner import Emulator
@@ -38,6 +38,11 @@ def free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         return int(s.getsockname()[1])
+
+
+def zenoh_on_free_port() -> ZenohSettings:
+    """The robot API as an embedded peer on a free loopback port (multicast scouting off)."""
+    return ZenohSettings(listen=[f"tcp/127.0.0.1:{free_port()}"])
 
 
 def site_on_ports(site: Site, emulator: Emulator) -> Site:
@@ -57,6 +62,7 @@ class Broker:
     database_url: str
     site: Site
     clock: Clock
+    zenoh_endpoint: str | None = None  # where robots connect to the robot API, if it runs
 
     def client(self, token: str | None = None) -> httpx.AsyncClient:
         headers = {"Authorization": f"Bearer {token}"} if token else {}
@@ -89,13 +95,17 @@ async def running_broker(
     speedup: float = 1.0,
     live: LiveSettings | None = None,
     clock: Clock | None = None,
+    zenoh: ZenohSettings | None = None,
 ) -> AsyncIterator[Broker]:
+    """The broker; its robot API on zenoh only with `zenoh` (e.g. `zenoh_on_free_port()`),
+    so that tests never collide on zenoh's default port."""
     if migrate:
         await upgrade_database(database_url)
     settings = Settings(
         database=DatabaseSettings(url=database_url),
         leases=LeaseSettings(ttl_s=lease_ttl_s),
         live=live or LiveSettings(),
+        zenoh=zenoh or ZenohSettings(enabled=False),
     )
     clock = clock or Clock(speedup=speedup)
     app = create_app(
@@ -114,7 +124,8 @@ async def running_broker(
         await asyncio.sleep(0.01)
     port = server.servers[0].sockets[0].getsockname()[1]
     try:
-        yield Broker(f"http://127.0.0.1:{port}", app, database_url, site, clock)
+        endpoint = settings.zenoh.listen[0] if settings.zenoh.enabled else None
+        yield Broker(f"http://127.0.0.1:{port}", app, database_url, site, clock, endpoint)
     finally:
         server.should_exit = True
         await task
