@@ -132,8 +132,12 @@ async def served(database_url: str, log: Path) -> AsyncIterator[tuple[str, str]]
     """The broker serving the example building (its log in `log`); yields its URL and an
     admin token."""
     port = _free_port()
-    env = {**os.environ, "BROKER_LEASES__TTL_S": "300", "BROKER_EMULATOR__PEOPLE_RATE": "0",
-           "BROKER_ZENOH__ENABLED": "false"}  # REST only: never on zenoh's default port
+    env = {
+        **os.environ,
+        "BROKER_LEASES__TTL_S": "300",
+        "BROKER_EMULATOR__PEOPLE_RATE": "0",
+        "BROKER_ZENOH__ENABLED": "false",
+    }  # REST only: never on zenoh's default port
     _cli("migrate", "--database-url", database_url, env=env)
     token = _cli(
         "token", "create", "--operator", "bench", "--role", "admin",
