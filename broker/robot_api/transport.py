@@ -133,6 +133,10 @@ class ZenohApi:
     def _answer_soon(
         self, query: zenoh.Query, key: str, payload: bytes, attachment: bytes | None
     ) -> None:
+        if not self._serving:  # stopped since zenoh's thread handed it over
+            _stopping(query)
+            query.drop()
+            return
         task = asyncio.create_task(self._answer(query, key, payload, attachment))
         self._queries.add(task)
         task.add_done_callback(self._queries.discard)
