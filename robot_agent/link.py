@@ -298,7 +298,7 @@ class BrokerLink:
         except (zenoh.ZError, TimeoutError) as exc:
             raise BrokerUnreachable(f"{key}: no reply: {exc or 'timed out'}") from None
         if result is None:
-            raise BrokerUnreachable(f"{key}: no reply within {self.timeout_s} s")
+            raise BrokerUnreachable(f"{key}: no broker replied (within {self.timeout_s} s)")
         ok, data = result
         try:
             reply = json.loads(data)
