@@ -28,8 +28,10 @@ from __future__ import annotations
 
 import asyncio
 import logging
-from collections.abc import Awaitable, Callable
+from collections.abc import AsyncIterator, Awaitable, Callable
+from contextlib import AbstractAsyncContextManager as AsyncContextManager
 from dataclasses import dataclass, field
+from datetime import datetime
 from typing import Protocol, TypeVar
 
 from pydantic import Field
@@ -37,6 +39,7 @@ from pydantic_settings import BaseSettings, SettingsConfigDict
 
 from fleet_tasks import Clock, cancel_and_wait
 from robot_agent import procedure as proc
+from robot_agent.link_views import BrokerError, BrokerUnreachable
 
 __all__ = ["Agent", "Body", "Bounds", "Broker", "DoorSight", "RideOutcome", "RideView"]
 
@@ -75,6 +78,8 @@ class RideView(Protocol):
     def elevator_id(self) -> str | None: ...
     @property
     def destination(self) -> str: ...
+    @property
+    def updated_at(self) -> datetime: ...
 
 
 class Broker(Protocol):
@@ -88,7 +93,7 @@ class Broker(Protocol):
     async def observe(self, ride_id: str, kind: str, value: float | None = ...) -> RideView: ...
     async def cancel(self, ride_id: str, reason: str) -> RideView: ...
     async def heartbeat(self) -> object: ...
-    def latest(self, ride_id: str) -> RideView | None: ...
+    def rides(self) -> AsyncContextManager[AsyncIterator[RideView]]: ...
 
 
 class DoorSight(Protocol):
@@ -170,6 +175,23 @@ class Agent:
         self._on_alert = on_alert
         self._requests = 0
         self._beat_at = float("-inf")
+        self._published: dict[str, RideView] = {}  # each ride as last published
+        self._listener: asyncio.Task[None] | None = None
+
+    async def start(self) -> None:
+        """Listen to this robot's rides as the broker publishes them."""
+        if self._listener is None:
+            self._listener = asyncio.create_task(self._listen(), name=f"{self.robot_id}-rides")
+
+    async def aclose(self) -> None:
+        if self._listener is not None:
+            await cancel_and_wait(self._listener)
+            self._listener = None
+
+    async def _listen(self) -> None:
+        async with self.broker.rides() as feed:
+            async for ride in feed:
+                self._published[ride.id] = ride
 
     # -- one ride -------------------------------------------------------------------------
     async def take_elevator(self, origin: str, destination: str) -> RideOutcome:
@@ -237,8 +259,8 @@ class Agent:
 
     async def _refresh(self, ride: _Ride, now: float) -> None:
         """The ride as last published, re-read from the broker every `poll_s`."""
-        published = self.broker.latest(ride.view.id)
-        if published is not None:
+        published = self._published.pop(ride.view.id, None)
+        if published is not None and published.updated_at >= ride.view.updated_at:
             ride.view = published
         if now - ride.polled_at >= self.bounds.poll_s:
             ride.polled_at = now
@@ -386,8 +408,7 @@ class Agent:
 
 
 def _transient(exc: Exception) -> bool:
-    """An error a second try may not meet: the broker unreachable or overloaded."""
-    code = getattr(exc, "code", None)
-    return code in (None, "storage_unavailable", "overloaded", "unreachable") and not isinstance(
-        exc, ValueError
-    )
+    """An error a second try may not meet: the broker unreachable, stopping or overloaded."""
+    if isinstance(exc, BrokerUnreachable):
+        return True
+    return isinstance(exc, BrokerError) and exc.status >= 500
