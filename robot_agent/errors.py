@@ -8,7 +8,9 @@ Every error raised on purpose by this package derives from `RobotAgentError`::
     ├── GeometryError      a floor geometry file cannot be read or does not validate
     ├── ElevatorGeometryError
     │                      an elevator's waypoints cannot define its door and car
-    └── LogFormatError     a CARMEN laser log cannot be parsed
+    ├── LogFormatError     a CARMEN laser log cannot be parsed
+    └── SensesError        a robot's senses were given an unknown floor or elevator, or a
+                           pose, odometry, door fraction or people array that is malformed
 
     LogWarning (a UserWarning)  a laser log was read, but not all of it or not as it says
 
@@ -26,6 +28,7 @@ __all__ = [
     "MapFormatError",
     "RobotAgentError",
     "ScanError",
+    "SensesError",
 ]
 
 
@@ -51,6 +54,11 @@ class ElevatorGeometryError(RobotAgentError, ValueError):
 
 class LogFormatError(RobotAgentError, ValueError):
     """A CARMEN log line cannot be parsed; the message names the line."""
+
+
+class SensesError(RobotAgentError, ValueError):
+    """A robot's senses (`robot_agent.senses`) were given an unknown floor or elevator, or a
+    malformed pose, odometry, door fraction or people array; the message says which."""
 
 
 class LogWarning(UserWarning):
