@@ -105,9 +105,9 @@ class Localiser:
     def set_floor(self, floor: str, pose: FloatArray) -> None:
         """Localise on `floor` from `pose` ``(3,)`` on: a robot that left a car there (the
         floors' maps share one frame, so a hall pose means the same on every floor)."""
+        checked = check_pose(pose)
         self.maps.floor(floor)  # unknown floor: SensesError; the map is made now if not yet
-        self.floor = floor
-        self._pose = check_pose(pose)
+        self.floor, self._pose = floor, checked
 
     def predict(self, odometry: FloatArray) -> FloatArray:
         """Move the estimate by an odometry increment ``(3,)`` in the robot's frame (dx

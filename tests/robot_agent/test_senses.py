@@ -12,9 +12,10 @@ import numpy as np
 import pytest
 
 from robot_agent.door_state import DoorState
-from robot_agent.errors import SensesError
+from robot_agent.errors import ScanError, SensesError
 from robot_agent.floor_maps import FloorMaps
 from robot_agent.localiser import Fix
+from robot_agent.scan import UTM_30LX
 from robot_agent.se2 import compose, wrap_angle
 from robot_agent.senses import DoorWatcher, Odometry, Percept, Senses
 from robot_agent.survey import survey_poses
@@ -243,3 +244,70 @@ def test_inside_the_car_facing_the_door_it_sees_the_door_open_at_a_stop(maps: Fl
     leave = facing + np.outer(np.linspace(0.0, 1.0, steps + 1), [0.0, WP_E1[1] - WP_E1I[1], 0.0])
     out = _drive(senses, leave, odometry, floor="0", fractions=np.ones(steps))
     assert out[-1].floor == "0" and out[-1].fix is Fix.ICP and _error_m(out[-1], leave[-1]) < 0.02
+
+
+def test_the_door_is_not_read_when_out_of_view_or_away_from_an_elevator(maps: FloorMaps) -> None:
+    senses = Senses(maps, floor="1", pose=WP_E1, seed=12)
+    facing_away = np.array([16.0, 1.8, -np.pi / 2])
+    turn = WP_E1 + np.outer(np.linspace(0.0, 1.0, 10), facing_away - WP_E1)
+    percepts = _drive(senses, turn, Odometry(seed=13), fractions=np.ones(9))
+    assert percepts[0].door is not None and percepts[0].door.elevator_id == "E1"
+    assert percepts[-1].door is None  # the door is behind the laser's blind wedge
+    at_e2 = senses.step(
+        true_pose=np.array([13.0, 1.8, np.pi / 2]),
+        floor="1",
+        odometry=np.array([0.0, -3.0, np.pi]),  # from facing away at E1 to facing E2
+    )
+    assert at_e2.door is not None and at_e2.door.elevator_id == "E2"
+    assert at_e2.door.debounced is None  # a new watcher: its debounce starts afresh
+    far = np.array([5.0, 1.5, np.pi / 2])
+    assert (
+        Senses(maps, floor="1", pose=far, seed=1)
+        .step(true_pose=far, floor="1", odometry=np.zeros(3))
+        .door
+        is None
+    )
+
+
+@pytest.mark.parametrize(
+    ("change", "message"),
+    [
+        ({"floor": "9"}, "no floor '9'"),
+        ({"true_pose": np.zeros(2)}, "the true pose must be 3 finite numbers"),
+        ({"true_pose": [16.0, np.nan, 0.0]}, "the true pose must be 3 finite"),
+        ({"odometry": "fast"}, "odometry increment must be 3 numbers"),
+        ({"door_fractions": {"E9": 1.0}}, "unknown elevator 'E9'"),
+        ({"door_fractions": {"E1": 1.5}}, r"door fraction 1.5 not in \[0, 1\]"),
+        ({"door_fractions": {"E1": True}}, "is not a number"),
+        ({"people": np.zeros((2, 2))}, r"people must have shape \(C, 3\)"),
+        ({"people": np.array([[16.0, 4.0, -0.2]])}, "positive radii"),
+    ],
+)
+def test_bad_input_is_a_clear_error(maps: FloorMaps, change: dict, message: str) -> None:
+    senses = Senses(maps, floor="1", pose=WP_E1, seed=0)
+    step = {"true_pose": WP_E1, "floor": "1", "odometry": np.zeros(3)} | change
+    with pytest.raises(SensesError, match=message):
+        senses.step(**step)
+
+
+def test_bad_set_up_and_scans_are_clear_errors(site: Site, maps: FloorMaps) -> None:
+    with pytest.raises(SensesError, match=r"no floor '7' \(floors: -1, 0, 1, 2, 3\)"):
+        Senses(maps, floor="7", pose=WP_E1, seed=0)
+    senses = Senses(maps, floor="1", pose=WP_E1, seed=0)
+    with pytest.raises(SensesError, match="no floor 'roof'"):
+        senses.set_floor("roof", WP_E1)
+    with pytest.raises(SensesError, match="must be 3 finite"):
+        senses.set_floor("2", np.zeros((3, 1)))
+    assert senses.localiser.floor == "1"  # a refused change changes nothing
+    with pytest.raises(ScanError, match="has 100 ranges, the laser has 1081 beams"):
+        senses.localiser.correct(np.ones(100))
+    with pytest.raises(SensesError, match="resolution must be positive"):
+        FloorMaps(site, resolution_m=0.0)
+    bare = site.model_copy(
+        update={"floors": [f.model_copy(update={"geometry": None}) for f in site.floors]}
+    )
+    with pytest.raises(SensesError, match="floor '1' has no geometry file"):
+        FloorMaps(bare).floor("1")
+    with pytest.raises(SensesError, match="frames"):
+        DoorWatcher(maps.scene("1").elevator("E1"), frames=0)
+    assert UTM_30LX.beams == senses.lidar.scan("1", WP_E1).shape[0]
