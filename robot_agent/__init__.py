@@ -10,6 +10,9 @@
   car occupancy (paper Sections 2.4, 4.2);
 - `robot_agent.geometry`, `robot_agent.lidar_sim`, `robot_agent.survey`: floor geometry and a
   simulated Hokuyo UTM-30LX;
+- `robot_agent.floor_maps`, `robot_agent.localiser`, `robot_agent.senses`: a simulated
+  robot's perception in the loop (the site's maps built once, laser, odometry, ICP pose,
+  door watcher), called by the agent at the scan rate;
 - `robot_agent.eval_door`, `robot_agent.eval_radish`, `robot_agent.reports`: the evaluations;
 - `robot_agent.cli`: the ``maps`` and ``evaluate`` sub-commands of ``elevator-broker``.
 
