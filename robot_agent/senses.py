@@ -224,10 +224,12 @@ class Senses:
         people: FloatArray | None = None,
     ) -> Percept:
         """One scan: simulate it at the truth, localise it from the odometry prediction,
-        read the door (arguments as `Lidar.scan`; `odometry` as `Localiser.predict`)."""
+        read the door (arguments as `Lidar.scan`; `odometry` as `Localiser.predict`). Bad
+        input raises `SensesError` before anything changes."""
+        increment = check_pose(odometry, "the odometry increment")  # before any change
         ranges = self.lidar.scan(floor, true_pose, door_fractions, people)
         loc = self.localiser
-        loc.predict(odometry)
+        loc.predict(increment)
         fix = loc.correct(ranges)
         door = None
         if loc.ok:

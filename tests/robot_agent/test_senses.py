@@ -288,6 +288,7 @@ def test_bad_input_is_a_clear_error(maps: FloorMaps, change: dict, message: str)
     step = {"true_pose": WP_E1, "floor": "1", "odometry": np.zeros(3)} | change
     with pytest.raises(SensesError, match=message):
         senses.step(**step)
+    assert np.array_equal(senses.localiser.pose, WP_E1) and not senses.localiser.counts
 
 
 def test_bad_set_up_and_scans_are_clear_errors(site: Site, maps: FloorMaps) -> None:
