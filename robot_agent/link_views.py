@@ -134,6 +134,7 @@ class Truth:
     door_fraction: float
     moving: bool
     direction: str | None
+    load: int = 0  # people in the car
 
 
 def _parser(kind: type[T]) -> Callable[[bytes | Mapping[str, Any]], T]:

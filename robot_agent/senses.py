@@ -124,6 +124,14 @@ class DoorView:
     crowded: bool
     counts: NDArray[np.int64]  # points per door rectangle (3,)
 
+    @property
+    def ajar(self) -> bool | None:
+        """What the ride procedure is told of the door (`procedure.Seen.door_open`): open at
+        least two thirds (True), closed (False), in between or not yet debounced (None)."""
+        if self.debounced in (DoorState.TWO_THIRDS_OPEN, DoorState.OPEN):
+            return True
+        return False if self.debounced is DoorState.CLOSED else None
+
 
 class DoorWatcher:
     """One elevator's door (module docstring); `update` once per scan, in the map frame."""

@@ -1,8 +1,9 @@
 """Ground truth of an emulated car on zenoh, for the robot simulator and for tests.
 
 Key ``sim/<site>/elevators/<elevator_id>/truth`` (`site_model.keys.truth_key`), JSON
-``{"t", "floor", "position_m", "door_fraction", "moving", "direction"}`` (``t`` is simulated
-seconds since the emulator started), at ``rate_hz`` and on every change. Nothing outside
+``{"t", "floor", "position_m", "door_fraction", "moving", "direction", "load"}`` (``t`` is
+simulated seconds since the emulator started, ``load`` the people in the car), at ``rate_hz``
+and on every change. Nothing outside
 simulation reads it; the broker never does.
 """
 
@@ -28,6 +29,7 @@ def truth_of(car: Car) -> dict[str, Any]:
         "door_fraction": round(car.door_fraction, 3),
         "moving": car.moving,
         "direction": str(car.direction) if car.direction is not None else None,
+        "load": car.load,
     }
 
 

@@ -24,7 +24,7 @@ from site_model.keys import truth_key
 from tests.elevator_adapters.conftest import FAST, free_port, with_elevator
 
 Truth = dict[str, Any]
-KEYS = {"t", "floor", "position_m", "door_fraction", "moving", "direction"}
+KEYS = {"t", "floor", "position_m", "door_fraction", "moving", "direction", "load"}
 
 
 class TruthFeed:
