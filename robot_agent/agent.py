@@ -79,6 +79,8 @@ class RideView(Protocol):
     @property
     def destination(self) -> str: ...
     @property
+    def target(self) -> str | None: ...
+    @property
     def updated_at(self) -> datetime: ...
 
 
@@ -116,7 +118,7 @@ class Body(Protocol):
     def at_waypoint(self) -> str | None: ...  # the named waypoint it stands at, if any
     async def drive_to_waypoint(self, waypoint: str) -> bool: ...  # on its floor; False: blocked
     async def drive_into(self, elevator_id: str) -> bool: ...
-    async def drive_out_of(self, elevator_id: str) -> bool: ...
+    async def drive_out_of(self, elevator_id: str, floor: str) -> bool: ...
     async def turn_to_door(self, elevator_id: str) -> None: ...
     def door(self, elevator_id: str) -> DoorSight | None: ...
     def height_m(self) -> float | None: ...
@@ -288,7 +290,7 @@ class Agent:
             if ok:
                 ride.arrived = True
             elif ride.procedure.phase is proc.Phase.entering:
-                await self.body.drive_out_of(ride.view.elevator_id or "")
+                await self.body.drive_out_of(ride.view.elevator_id or "", self.body.floor)
                 raise GaveUp("could not enter the car")
             else:
                 await self._alert(ride, "blocked", "blocked driving out of the car; trying again")
@@ -310,7 +312,8 @@ class Agent:
         if action.waypoint is proc.Waypoint.inside:
             ride.drive = asyncio.create_task(self.body.drive_into(car))
         else:
-            ride.drive = asyncio.create_task(self.body.drive_out_of(car))
+            floor = ride.view.target or ride.view.destination  # the broker's verified stop
+            ride.drive = asyncio.create_task(self.body.drive_out_of(car, floor))
 
     async def _reposition(self, ride: _Ride) -> None:
         """At the hall: the broker gave it a car whose door is elsewhere in the hall."""
@@ -334,7 +337,7 @@ class Agent:
             if ride.drive is not None and in_phase > b.transfer_s:
                 await cancel_and_wait(ride.drive)
                 ride.drive = None
-                await self.body.drive_out_of(ride.view.elevator_id or "")
+                await self.body.drive_out_of(ride.view.elevator_id or "", self.body.floor)
                 raise GaveUp(f"could not enter the car in {b.transfer_s:g} s")
         elif phase is proc.Phase.inside:
             if ride.pending is not None and waiting > b.door_wait_s:
