@@ -8,7 +8,11 @@ Every error raised on purpose by this package derives from `RobotAgentError`::
     ├── GeometryError      a floor geometry file cannot be read or does not validate
     ├── ElevatorGeometryError
     │                      an elevator's waypoints cannot define its door and car
-    └── LogFormatError     a CARMEN laser log cannot be parsed
+    ├── LogFormatError     a CARMEN laser log cannot be parsed
+    ├── PlanningError      no path: the start or goal is in an obstacle or off the grid, or
+    │                      no free way joins them
+    └── MissionError       a mission file cannot be read, does not validate or cannot be
+                           planned on the site (the message names the step and the field)
 
     LogWarning (a UserWarning)  a laser log was read, but not all of it or not as it says
 
@@ -24,6 +28,8 @@ __all__ = [
     "LogFormatError",
     "LogWarning",
     "MapFormatError",
+    "MissionError",
+    "PlanningError",
     "RobotAgentError",
     "ScanError",
 ]
@@ -51,6 +57,24 @@ class ElevatorGeometryError(RobotAgentError, ValueError):
 
 class LogFormatError(RobotAgentError, ValueError):
     """A CARMEN log line cannot be parsed; the message names the line."""
+
+
+class PlanningError(RobotAgentError, ValueError):
+    """No path can be planned: the start or the goal is off the grid or in an (inflated)
+    obstacle, or no free way joins them."""
+
+
+class MissionError(RobotAgentError, ValueError):
+    """A mission file cannot be read, does not validate, or cannot be planned on the site.
+
+    The message names the file and ``steps.<index>.<field>``; `step` is that index (from 0,
+    as in the file's list; None for a problem outside the steps) and `field` the field.
+    """
+
+    def __init__(self, message: str, *, step: int | None = None, field: str | None = None):
+        super().__init__(message)
+        self.step = step
+        self.field = field
 
 
 class LogWarning(UserWarning):
