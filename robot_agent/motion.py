@@ -163,7 +163,7 @@ class FollowerSettings:
     position_tolerance_m: float = 0.05
     heading_tolerance_rad: float = 0.05
     turn_in_place_rad: float = 0.6  # heading error beyond which the robot turns on the spot
-    aligned_rad: float = 0.1  # a turn on the spot ends within this of the direction to go
+    aligned_rad: float = 0.04  # a turn on the spot ends within this of the direction to go
     sharp_corner_rad: float = 0.3  # a waypoint turning more is reached and turned at
     brake_fraction: float = 0.8  # of the base's acceleration limits, for braking profiles
     creep_mps: float = 0.03  # the least speed while driving, so the goal is reached

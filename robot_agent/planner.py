@@ -6,9 +6,8 @@ octile heuristic, which never overestimates as no step costs less than its lengt
 a cell of clearance ``c`` costs its length times ``1 + near_wall_weight * k(c)^2``, ``k`` going
 from 1 at the inflated boundary to 0 at ``soft_clearance_m`` beyond it, so paths keep to the
 middle of corridors and doors. The cell path is then pruned by line of sight: a waypoint is
-dropped when the straight line that replaces it crosses no blocked cell and comes no closer to
-a wall than the cells it replaces did (up to the soft distance, beyond which nearness does not
-matter); so shortcuts do not undo the wall cost. The path starts at the start position, ends
+dropped when the straight line that replaces it crosses no blocked cell and costs no more (by
+the same cost of nearness) than the cells it replaces: shortcuts do not undo the wall cost. The path starts at the start position, ends
 at the goal position with the goal's heading.
 
 A* and the pruning run in compiled loops (numba, cached as `robot_agent.numba_cache` says):
@@ -96,13 +95,14 @@ def plan_path(
                 f"the {what} ({x:.2f}, {y:.2f}) is in an obstacle: less than the robot's radius "
                 f"({grid.robot_radius_m:.2f} m) from a wall"
             )
-    soft = grid.robot_radius_m + grid.cell_m / 2 + settings.soft_clearance_m
+    inflated = grid.robot_radius_m + grid.cell_m / 2
+    soft = inflated + settings.soft_clearance_m
     cells = _astar(
         grid.blocked,
         grid.clearance,
         int(ij[0, 0]) * grid.shape[1] + int(ij[0, 1]),
         int(ij[1, 0]) * grid.shape[1] + int(ij[1, 1]),
-        grid.robot_radius_m + grid.cell_m / 2,
+        inflated,
         soft,
         settings.near_wall_weight,
     )
@@ -112,7 +112,7 @@ def plan_path(
             "no free way joins them"
         )
     ij_path = np.column_stack((cells // grid.shape[1], cells % grid.shape[1]))
-    keep = _prune(ij_path, grid.blocked, grid.clearance, soft, grid.cell_m / 2)
+    keep = _prune(ij_path, grid.blocked, grid.clearance, inflated, soft, settings.near_wall_weight)
     waypoints = grid.centres(ij_path[keep])
     waypoints[0], waypoints[-1] = start[:2], goal[:2]
     if waypoints.shape[0] == 1:  # start and goal in one cell
@@ -168,9 +168,7 @@ def _astar(blocked, clearance, start, goal, inflated, soft, weight):  # type: ig
             nb = a * ny + b
             if closed[nb]:
                 continue
-            near = (soft - clearance[a, b]) / (soft - inflated)
-            near = min(max(near, 0.0), 1.0)
-            step = (sqrt2 if m >= 4 else 1.0) * (1.0 + weight * near * near)
+            step = (sqrt2 if m >= 4 else 1.0) * _factor(clearance[a, b], inflated, soft, weight)
             cost = g[node] + step
             if cost < g[nb]:
                 g[nb] = cost
@@ -202,43 +200,53 @@ def _astar(blocked, clearance, start, goal, inflated, soft, weight):  # type: ig
 
 
 @njit(cache=True)
-def _visible(a, b, blocked, clearance, threshold):  # type: ignore[no-untyped-def]
-    """Whether the line between the centres of cells a and b ``(2,)`` crosses only free cells
-    of clearance >= threshold (samples every quarter cell)."""
+def _factor(clearance, inflated, soft, weight):  # type: ignore[no-untyped-def]
+    """The cost per unit length of a cell of `clearance` (see the module's docstring)."""
+    near = min(max((soft - clearance) / (soft - inflated), 0.0), 1.0)
+    return 1.0 + weight * near * near
+
+
+@njit(cache=True)
+def _line_cost(a, b, blocked, clearance, inflated, soft, weight):  # type: ignore[no-untyped-def]
+    """The cost of the straight line between the centres of cells a and b ``(2,)`` (samples
+    every quarter cell), inf when it crosses a blocked cell."""
     di, dj = b[0] - a[0], b[1] - a[1]
     steps = int(4 * max(abs(di), abs(dj))) + 1
+    piece = math.sqrt(di * di + dj * dj) / steps
+    cost = 0.0
     for s in range(steps + 1):
         t = s / steps
         i = int(math.floor(a[0] + 0.5 + t * di))
         j = int(math.floor(a[1] + 0.5 + t * dj))
-        if blocked[i, j] or clearance[i, j] < threshold:
-            return False
-    return True
+        if blocked[i, j]:
+            return np.inf
+        if s > 0:
+            cost += piece * _factor(clearance[i, j], inflated, soft, weight)
+    return cost
 
 
 @njit(cache=True)
-def _prune(cells, blocked, clearance, soft, slack):  # type: ignore[no-untyped-def]
-    """Indices of the cells ``(P, 2)`` kept as waypoints (line-of-sight pruning, see above)."""
+def _prune(cells, blocked, clearance, inflated, soft, weight):  # type: ignore[no-untyped-def]
+    """Indices of the cells ``(P, 2)`` kept as waypoints: a run of cells is replaced by the
+    straight line between its ends when that line is free and costs no more than the run."""
     n = cells.shape[0]
     keep = np.empty(n, dtype=np.int64)
     keep[0], count = 0, 1
-    anchor = 0
-    lowest = min(clearance[cells[0, 0], cells[0, 1]], soft)
+    anchor, run = 0, 0.0
     k = 1
-    while k < n - 1:
-        nxt = cells[k + 1]
-        candidate = min(lowest, clearance[nxt[0], nxt[1]])
-        # half a cell's slack: a line between centres grazes neighbouring cells
-        if _visible(cells[anchor], nxt, blocked, clearance, candidate - slack):
-            lowest = candidate
+    while k < n:
+        a, b = cells[k - 1], cells[k]
+        step = math.sqrt(float((b[0] - a[0]) ** 2 + (b[1] - a[1]) ** 2))
+        run_next = run + step * _factor(clearance[b[0], b[1]], inflated, soft, weight)
+        line = _line_cost(cells[anchor], b, blocked, clearance, inflated, soft, weight)
+        # half a cell's worth of slack: the line's samples and the run's cells weigh the
+        # cells at its ends a little differently
+        if k - anchor <= 1 or line <= run_next + 0.5 * (1.0 + weight):
+            run = run_next
             k += 1
-        else:
-            keep[count] = k
+        else:  # the line to cell k does not pay: the run ends at cell k - 1
+            keep[count] = k - 1
             count += 1
-            anchor = k
-            lowest = min(clearance[cells[k, 0], cells[k, 1]], soft)
-            k += 1
-    if n > 1:
-        keep[count] = n - 1
-        count += 1
-    return keep[:count]
+            anchor, run = k - 1, 0.0
+    keep[count] = n - 1
+    return keep[: count + 1]
