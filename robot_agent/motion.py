@@ -112,8 +112,8 @@ class BaseState:
 @dataclass(frozen=True)
 class OdometryNoise:
     track_m: float = 0.45  # distance between the wheels
-    wheel_sigma: float = 0.03  # random error of a wheel's distance, m per sqrt(m)
-    scale_sigma: float = 0.01  # spread of each wheel's fixed scale error
+    wheel_sigma: float = 0.005  # random error of a wheel's distance, m per sqrt(m)
+    scale_sigma: float = 0.002  # spread of each wheel's fixed scale error (its diameter)
 
 
 @dataclass
