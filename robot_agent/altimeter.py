@@ -47,6 +47,7 @@ __all__ = [
     "VerticalFilter",
     "pressure_altitude",
     "pressure_at",
+    "simulate_ride",
 ]
 
 FloatArray = NDArray[np.float64]
@@ -274,3 +275,40 @@ class VerticalFilter:
         if self.reference_m is None:
             raise ValueError("no reference height: call mark() when the door closes")
         return self.height_m - self.reference_m
+
+
+@dataclass(frozen=True)
+class RideErrors:
+    """Displacement errors (m) of one simulated ride: when the door opens at the end, and the
+    worst from the door's close on."""
+
+    at_door_open_m: float
+    worst_m: float
+
+
+def simulate_ride(
+    rng: np.random.Generator,
+    distance_m: float,
+    *,
+    closed_at_s: float = 5.0,
+    floor_elevation_m: float = 0.0,
+    step_s: float = 0.01,
+) -> RideErrors:
+    """A robot standing in the car from t = 0 with both sensors on; the door closes at
+    `closed_at_s` (`VerticalFilter.mark`), the car leaves a second later on a `Trip` of
+    `distance_m`, the door opens a second after it stops."""
+    barometer, imu, vertical = Barometer(rng), Imu(rng), VerticalFilter()
+    trip = Trip(distance_m, start_s=closed_at_s + 1.0)
+    opens_at = trip.start_s + trip.duration_s + 1.0
+    worst = 0.0
+    for k in range(round(opens_at / step_s) + 1):
+        t = k * step_s
+        if (accel := imu.poll(t, trip.accel(t))) is not None:
+            vertical.predict(t, accel)
+        if (pressure := barometer.poll(t, floor_elevation_m + trip.height(t))) is not None:
+            vertical.update(t, pressure)
+        if vertical.reference_m is None and t >= closed_at_s:
+            vertical.mark()
+        if vertical.reference_m is not None:
+            worst = max(worst, abs(vertical.displacement_m - trip.height(t)))
+    return RideErrors(vertical.displacement_m - distance_m, worst)

@@ -107,7 +107,9 @@ class RepeatStep(_Model):
             isinstance(value, int) and not isinstance(value, bool) and 1 <= value <= 1_000_000
         )
         if not ok:
-            raise ValueError(f"repeat is a number of passes (1 to 1000000) or 'forever', not {value!r}")
+            raise ValueError(
+                f"repeat is a number of passes (1 to 1000000) or 'forever', not {value!r}"
+            )
         return value
 
 
@@ -148,7 +150,7 @@ class Mission(_Model):
         """How many times the steps after ``start_at`` run; None: forever."""
         last = self.steps[-1]
         if isinstance(last, RepeatStep):
-            return None if last.repeat == "forever" else last.repeat
+            return None if last.repeat == "forever" else int(last.repeat)
         return 1
 
 
@@ -179,9 +181,7 @@ Leg = Drive | Ride | Wait
 
 
 def _fail(where: str, step: int, fieldname: str, message: str) -> MissionError:
-    return MissionError(
-        f"{where}: steps.{step}.{fieldname}: {message}", step=step, field=fieldname
-    )
+    return MissionError(f"{where}: steps.{step}.{fieldname}: {message}", step=step, field=fieldname)
 
 
 def _elevators(site: Site, origin: str, destination: str, waypoint: str) -> tuple[str, ...]:
@@ -307,7 +307,7 @@ def parse_mission(raw: object, site: Site, *, where: str = "mission") -> Mission
         raise MissionError(
             f"{where}: {problems.replace('Value error, ', '')}",
             step=int(first[1]) if in_steps else None,
-            field=".".join(first[2:]) or None if in_steps else ".".join(first) or None,
+            field=(".".join(first[2:]) if in_steps else ".".join(first)) or None,
         ) from exc
     list(islice(iter_legs(site, mission, where=where), 2 * 3 * len(mission.steps)))
     return mission

@@ -143,9 +143,7 @@ class WheelOdometry:
         measured = wheels * self.scales + self.rng.normal(0.0, 1.0, 2) * sigma
         ds_m = float(measured.mean())
         dtheta_m = float((measured[1] - measured[0]) / self.noise.track_m)
-        delta = np.array(
-            [ds_m * math.cos(dtheta_m / 2), ds_m * math.sin(dtheta_m / 2), dtheta_m]
-        )
+        delta = np.array([ds_m * math.cos(dtheta_m / 2), ds_m * math.sin(dtheta_m / 2), dtheta_m])
         self.pose = compose(self.pose, delta)
         return delta
 
@@ -176,7 +174,8 @@ def _turn_rate(error: float, limits: BaseLimits, settings: FollowerSettings) -> 
 
 
 class TurnTo:
-    """Turn on the spot to `heading` (map frame); ``arrived`` within the tolerance."""
+    """Turn on the spot to `heading` (map frame); ``arrived`` within half the tolerance (the
+    base, still turning a little, stops well within it)."""
 
     def __init__(
         self,
@@ -189,7 +188,7 @@ class TurnTo:
 
     def command(self, pose_estimate: FloatArray) -> Command:
         error = float(wrap_angle(self.heading - pose_estimate[2]))
-        if abs(error) <= self.settings.heading_tolerance_rad:
+        if abs(error) <= self.settings.heading_tolerance_rad / 2:
             return Command(0.0, 0.0, arrived=True)
         return Command(0.0, _turn_rate(error, self.limits, self.settings))
 

@@ -7,8 +7,8 @@ a cell of clearance ``c`` costs its length times ``1 + near_wall_weight * k(c)^2
 from 1 at the inflated boundary to 0 at ``soft_clearance_m`` beyond it, so paths keep to the
 middle of corridors and doors. The cell path is then pruned by line of sight: a waypoint is
 dropped when the straight line that replaces it crosses no blocked cell and costs no more (by
-the same cost of nearness) than the cells it replaces: shortcuts do not undo the wall cost. The path starts at the start position, ends
-at the goal position with the goal's heading.
+the same cost of nearness) than the cells it replaces: shortcuts do not undo the wall cost.
+The path starts at the start position and ends at the goal position with the goal's heading.
 
 A* and the pruning run in compiled loops (numba, cached as `robot_agent.numba_cache` says):
 a 30 x 14 m floor at 0.05 m (186,000 cells) plans in a few milliseconds (``bench/nav.py``).
@@ -80,7 +80,9 @@ def plan_path(
     """
     start, goal = np.asarray(start, dtype=np.float64), np.asarray(goal, dtype=np.float64)
     if start.shape not in ((2,), (3,)) or goal.shape != (3,):
-        raise ValueError(f"start must be (2,) or (3,) and goal (3,), got {start.shape}, {goal.shape}")
+        raise ValueError(
+            f"start must be (2,) or (3,) and goal (3,), got {start.shape} and {goal.shape}"
+        )
     if not (np.isfinite(start).all() and np.isfinite(goal).all()):
         raise ValueError("start and goal must be finite")
     ends = np.stack((start[:2], goal[:2]))
@@ -216,8 +218,8 @@ def _line_cost(a, b, blocked, clearance, inflated, soft, weight):  # type: ignor
     cost = 0.0
     for s in range(steps + 1):
         t = s / steps
-        i = int(math.floor(a[0] + 0.5 + t * di))
-        j = int(math.floor(a[1] + 0.5 + t * dj))
+        i = math.floor(a[0] + 0.5 + t * di)
+        j = math.floor(a[1] + 0.5 + t * dj)
         if blocked[i, j]:
             return np.inf
         if s > 0:
