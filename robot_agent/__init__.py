@@ -10,6 +10,10 @@
   car occupancy (paper Sections 2.4, 4.2);
 - `robot_agent.geometry`, `robot_agent.lidar_sim`, `robot_agent.survey`: floor geometry and a
   simulated Hokuyo UTM-30LX;
+- `robot_agent.grid`, `robot_agent.planner`, `robot_agent.motion`: occupancy grids, A*, the
+  simulated differential-drive base, its odometry and path follower (docs/missions.md);
+- `robot_agent.mission`: mission files and their legs; `robot_agent.altimeter`: the
+  simulated barometer and IMU and the vertical filter;
 - `robot_agent.eval_door`, `robot_agent.eval_radish`, `robot_agent.reports`: the evaluations;
 - `robot_agent.cli`: the ``maps`` and ``evaluate`` sub-commands of ``elevator-broker``.
 
