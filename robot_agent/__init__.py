@@ -13,6 +13,10 @@
 - `robot_agent.floor_maps`, `robot_agent.localiser`, `robot_agent.senses`: a simulated
   robot's perception in the loop (the site's maps built once, laser, odometry, ICP pose,
   door watcher), called by the agent at the scan rate;
+- `robot_agent.grid`, `robot_agent.planner`, `robot_agent.motion`: occupancy grids, A*, the
+  simulated differential-drive base, its odometry and path follower (docs/missions.md);
+- `robot_agent.mission`: mission files and their legs; `robot_agent.altimeter`: the
+  simulated barometer and IMU and the vertical filter;
 - `robot_agent.eval_door`, `robot_agent.eval_radish`, `robot_agent.reports`: the evaluations;
 - `robot_agent.cli`: the ``maps`` and ``evaluate`` sub-commands of ``elevator-broker``.
 

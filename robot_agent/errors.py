@@ -12,6 +12,12 @@ Every error raised on purpose by this package derives from `RobotAgentError`::
     └── SensesError        a robot's senses were given an unknown floor or elevator, or a
                            pose, odometry, door fraction or people array that is malformed
 
+
+    ├── PlanningError      no path: the start or goal is in an obstacle or off the grid, or
+    │                      no free way joins them
+    └── MissionError       a mission file cannot be read, does not validate or cannot be
+                           planned on the site (the message names the step and the field)
+
     LogWarning (a UserWarning)  a laser log was read, but not all of it or not as it says
 
 A scan that is well formed but useless (empty, all NaN, all at maximum range) is not an error:
@@ -26,6 +32,8 @@ __all__ = [
     "LogFormatError",
     "LogWarning",
     "MapFormatError",
+    "MissionError",
+    "PlanningError",
     "RobotAgentError",
     "ScanError",
     "SensesError",
@@ -59,6 +67,24 @@ class LogFormatError(RobotAgentError, ValueError):
 class SensesError(RobotAgentError, ValueError):
     """A robot's senses (`robot_agent.senses`) were given an unknown floor or elevator, or a
     malformed pose, odometry, door fraction or people array; the message says which."""
+
+
+class PlanningError(RobotAgentError, ValueError):
+    """No path can be planned: the start or the goal is off the grid or in an (inflated)
+    obstacle, or no free way joins them."""
+
+
+class MissionError(RobotAgentError, ValueError):
+    """A mission file cannot be read, does not validate, or cannot be planned on the site.
+
+    The message names the file and ``steps.<index>.<field>``; `step` is that index (from 0,
+    as in the file's list; None for a problem outside the steps) and `field` the field.
+    """
+
+    def __init__(self, message: str, *, step: int | None = None, field: str | None = None):
+        super().__init__(message)
+        self.step = step
+        self.field = field
 
 
 class LogWarning(UserWarning):
