@@ -28,11 +28,9 @@ from __future__ import annotations
 
 import asyncio
 import logging
-from collections.abc import AsyncIterator, Awaitable, Callable
-from contextlib import AbstractAsyncContextManager as AsyncContextManager
+from collections.abc import Awaitable, Callable
 from dataclasses import dataclass, field
-from datetime import datetime
-from typing import Protocol, TypeVar
+from typing import TypeVar
 
 from pydantic import Field
 from pydantic_settings import BaseSettings, SettingsConfigDict
@@ -40,11 +38,14 @@ from pydantic_settings import BaseSettings, SettingsConfigDict
 from fleet_tasks import Clock, cancel_and_wait
 from robot_agent import procedure as proc
 from robot_agent.link_views import BrokerError, BrokerUnreachable
+from robot_agent.ports import Body, Broker, RideView
 
-__all__ = ["Agent", "Body", "Bounds", "Broker", "DoorSight", "RideOutcome", "RideView"]
+__all__ = ["STUCK_ALERTS", "Agent", "Bounds", "RideOutcome"]
 
 log = logging.getLogger(__name__)
 T = TypeVar("T")
+# the alerts of a ride past a bound it cannot recover from alone (counted in `Agent.stuck`)
+STUCK_ALERTS = frozenset({"ride", "exit_door", "exiting", "stranded"})
 
 
 class Bounds(BaseSettings):
@@ -65,69 +66,10 @@ class Bounds(BaseSettings):
     done_wait_s: float = Field(30.0, gt=0, description="after `exited`, for the ride's end")
 
 
-class RideView(Protocol):
-    """A ride as the broker reports it (`robot_agent.link.RideInfo`)."""
-
-    @property
-    def id(self) -> str: ...
-    @property
-    def state(self) -> str: ...
-    @property
-    def instruction(self) -> str: ...
-    @property
-    def elevator_id(self) -> str | None: ...
-    @property
-    def destination(self) -> str: ...
-    @property
-    def target(self) -> str | None: ...
-    @property
-    def updated_at(self) -> datetime: ...
-
-
-class Broker(Protocol):
-    """What the agent needs of the broker: `robot_agent.link.BrokerLink`."""
-
-    async def request_ride(
-        self, client_request_id: str, origin: str, destination: str, *, at_hall: bool = ...
-    ) -> tuple[RideView, bool]: ...
-    async def ride(self, ride_id: str) -> RideView: ...
-    async def progress(self, ride_id: str, progress: str) -> RideView: ...
-    async def observe(self, ride_id: str, kind: str, value: float | None = ...) -> RideView: ...
-    async def cancel(self, ride_id: str, reason: str) -> RideView: ...
-    async def heartbeat(self) -> object: ...
-    def rides(self) -> AsyncContextManager[AsyncIterator[RideView]]: ...
-
-
-class DoorSight(Protocol):
-    """The door as the robot's own detector reads it (`robot_agent.senses.DoorView`)."""
-
-    @property
-    def open(self) -> bool: ...  # fully open, debounced
-    @property
-    def ajar(self) -> bool | None: ...  # open at least two thirds (True), closed (False), else None
-    @property
-    def crowded(self) -> bool: ...
-
-
-class Body(Protocol):
-    """The robot's base and senses, simulated (`robot_agent.sim_robot.SimRobot`) or real."""
-
-    @property
-    def floor(self) -> str: ...
-    @property
-    def at_waypoint(self) -> str | None: ...  # the named waypoint it stands at, if any
-    async def drive_to_waypoint(self, waypoint: str) -> bool: ...  # on its floor; False: blocked
-    async def drive_into(self, elevator_id: str) -> bool: ...
-    async def drive_out_of(self, elevator_id: str, floor: str) -> bool: ...
-    async def turn_to_door(self, elevator_id: str) -> None: ...
-    def door(self, elevator_id: str) -> DoorSight | None: ...
-    def height_m(self) -> float | None: ...
-    def hall_waypoint(self, elevator_id: str) -> str: ...
-
-
 @dataclass
 class RideOutcome:
     ride_id: str | None
+    destination: str
     state: str  # the ride's last state (completed, cancelled, failed, expired, ...)
     entered: bool = False
     exited: bool = False
@@ -173,6 +115,7 @@ class Agent:
         self.robot_id, self.broker, self.body, self.clock = robot_id, broker, body, clock
         self.bounds = bounds or Bounds()
         self.alerts: list[str] = []
+        self.stuck = 0  # rides past a bound they cannot recover from (`STUCK_ALERTS`)
         self.status = "idle"
         self._on_alert = on_alert
         self._requests = 0
@@ -205,7 +148,7 @@ class Agent:
                 lambda: self.broker.request_ride(request_id, origin, destination, at_hall=True)
             )
         except GaveUp as exc:
-            return RideOutcome(None, "not_requested", reason=str(exc))
+            return RideOutcome(None, destination, "not_requested", reason=str(exc))
         procedure, _ = proc.RideProcedure.start(at_hall=True)
         ride = _Ride(view, procedure, phase_since=self.clock.now())
         self.status = f"ride {view.id}: {procedure.phase}"
@@ -354,7 +297,9 @@ class Agent:
         if ride.procedure.stranded:  # the broker ended the ride with the robot in the car
             reason = f"ride ended ({ride.view.state}) with the robot in the car"
             await self._alert(ride, "stranded", reason)
-        return RideOutcome(ride.view.id, ride.view.state, ride.entered, ride.exited, reason)
+        return RideOutcome(
+            ride.view.id, ride.view.destination, ride.view.state, ride.entered, ride.exited, reason
+        )
 
     async def _give_up(self, ride: _Ride, reason: str) -> RideOutcome:
         log.warning("%s: giving ride %s up: %s", self.robot_id, ride.view.id, reason)
@@ -364,7 +309,9 @@ class Agent:
             )
         except GaveUp as exc:
             await self._alert(ride, "cancel", f"cannot cancel ride {ride.view.id}: {exc}")
-        return RideOutcome(ride.view.id, ride.view.state, ride.entered, ride.exited, reason)
+        return RideOutcome(
+            ride.view.id, ride.view.destination, ride.view.state, ride.entered, ride.exited, reason
+        )
 
     # -- the broker -----------------------------------------------------------------------
     async def _keep_alive(self, now: float) -> None:
@@ -395,11 +342,16 @@ class Agent:
             await self.clock.sleep(min(0.5 * 2**attempt, 5.0))
         raise GaveUp(f"no answer after {self.bounds.query_tries} tries: {last}")
 
+    async def alert(self, message: str) -> None:
+        """Tell the operators (and the log) something the robot cannot solve alone."""
+        await self._alert(None, "", message)
+
     async def _alert(self, ride: _Ride | None, key: str, message: str) -> None:
         if ride is not None:
             if key in ride.alerted:
                 return
             ride.alerted.add(key)
+            self.stuck += key in STUCK_ALERTS
         text = f"{self.robot_id}: {message}"
         log.warning("alert: %s", text)
         self.alerts.append(text)

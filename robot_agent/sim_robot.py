@@ -160,6 +160,10 @@ class SimRobot:
         return self._in_car
 
     @property
+    def senses(self) -> Senses | None:
+        return self._senses
+
+    @property
     def percept(self) -> Percept | None:
         return self._percept
 
