@@ -5,6 +5,11 @@ runs `robot_agent.procedure.RideProcedure` on its ride's instruction and on what
 (the door of its car, a waypoint reached after `TRANSFER_S`, its height if it has a
 barometer); its reports go to the dispatcher, the dispatcher's presses and holds to the cars.
 The ground truth is checked where the robot leaves the car.
+
+With `oracle`, each car also tells the dispatcher its true floor whenever its door starts to
+open (`adapter_state(floor=...)` with the emulated car's `level_floor`), as an elevator with
+floor feedback does: the same broker with nothing left to verify, the lower bound of what
+verification costs.
 """
 
 from __future__ import annotations
@@ -49,11 +54,13 @@ class BrokeredFleet:
         *,
         policy: str,
         barometer: float | None,
+        oracle: bool = False,
     ) -> None:
         ids = (f"ride-{i}" for i in itertools.count())
         config = DispatchConfig(policy=Policy(policy), lease_ttl_s=60)
         self.d = Dispatcher(site, config, new_id=lambda: next(ids))
-        self.sims, self.result, self.barometer = sims, result, barometer
+        self.sims, self.result, self.barometer, self.oracle = sims, result, barometer, oracle
+        self.opening: dict[str, bool] = {car_id: False for car_id in sims}  # door seen opening
         self.riders = [Rider(r) for r in fleet]
         self.rides: dict[str, Ride] = {}  # every ride as last reported, ended ones too
         self.rng = random.Random(result.seed)
@@ -69,6 +76,8 @@ class BrokeredFleet:
             self.t += DT
             for sim in self.sims.values():
                 sim.advance(DT)
+            if self.oracle:
+                self._floor_feedback()
             self.apply(self.d.tick(now=self.t))
             for rider in self.riders:
                 self._rider_step(rider)
@@ -92,6 +101,20 @@ class BrokeredFleet:
                     self.sims[car_id].car.set_door_hold(False)
                 case RideChanged(ride):
                     self.rides[ride.id] = ride
+
+    def _floor_feedback(self) -> None:
+        """The oracle: each car reports its true floor as its door starts to open."""
+        for car_id, sim in self.sims.items():
+            car = sim.car
+            opening = car.door is not BrokerDoor.closed and car.level_floor is not None
+            if opening and not self.opening[car_id]:
+                self.apply(
+                    self.d.adapter_state(
+                        elevator_id=car_id, health=Health.connected, floor=car.level_floor,
+                        door=BrokerDoor.unknown, now=self.t,
+                    )
+                )  # fmt: skip
+            self.opening[car_id] = opening
 
     # -- one robot --------------------------------------------------------------------------
     def _rider_step(self, rider: Rider) -> None:

@@ -20,7 +20,9 @@ def simulate(
     speed_factor: float = 1.0,
     accel_factor: float | None = None,
 ) -> Result:
-    """Run the robots' missions to the end (or 4 simulated hours) under `policy`."""
+    """Run the robots' missions to the end (or 4 simulated hours) under `policy`: ``shared``,
+    ``fcfs_exclusive``, ``oracle`` (``shared`` told each car's true floor at every stop) or
+    ``paper``."""
     sims = emulated_cars(
         site,
         people=people,
@@ -33,5 +35,9 @@ def simulate(
     if policy == "paper":
         PaperFleet(sims, fleet, result).run()
     else:
-        BrokeredFleet(site, sims, fleet, result, policy=policy, barometer=barometer).run()
+        oracle = policy == "oracle"
+        BrokeredFleet(
+            site, sims, fleet, result, policy="shared" if oracle else policy, barometer=barometer,
+            oracle=oracle,
+        ).run()  # fmt: skip
     return result
