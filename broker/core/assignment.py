@@ -24,13 +24,14 @@ from typing import TYPE_CHECKING
 from broker.core import stops
 from broker.core.car import Car, Phase
 from broker.core.config import DispatchConfig, Policy
-from broker.core.planner import Insertion, Load, fits, insert_ride
+from broker.core.planner import Insertion, Load, completion_times, fits, insert_ride
 from broker.core.ride import Ride, RideEvent, RideState
 
 if TYPE_CHECKING:
     from broker.core.fleet import Turn
 
 ABOARD = (RideState.riding, RideState.arrived, RideState.alighting)
+HANDOVER_GAIN_S = 10.0  # seconds sooner an idle car must finish a ride to take it over
 
 
 def rank(config: DispatchConfig, ride: Ride, now: float) -> tuple[float, float]:
@@ -85,10 +86,15 @@ class Context:
     version: int
 
 
+def start_floor(car: Car) -> str:
+    """Where the car's plan starts: the stop it stands at, else where it is believed to be."""
+    at_stop = car.phase is Phase.at_stop and car.plan
+    return (car.plan[0].floor if at_stop else car.floor.value) or car.spec.floors[0]
+
+
 def context(t: Turn, car: Car, aboard: dict[str, float]) -> Context:
     in_plan = {rid: t.rides[rid].footprint_m2 for rid in car.ride_ids() if rid in t.rides}
-    at_stop = car.phase is Phase.at_stop and car.plan
-    start = (car.plan[0].floor if at_stop else car.floor.value) or car.spec.floors[0]
+    start = start_floor(car)
     locked = 1 if car.phase is not Phase.idle else 0
     key = (tuple(car.plan), start, locked, aboard, in_plan, dict(car.promised), car.profile)
     return Context(start, locked, aboard, in_plan, t.fleet.memo.version(car.id, key))
@@ -100,6 +106,8 @@ def assign(t: Turn) -> None:
     if t.now < memo.now:
         memo.reset()
     memo.now = t.now
+    if t.config.policy is Policy.shared:
+        hand_over(t)
     aboard: dict[str, dict[str, float]] = {car_id: {} for car_id in t.cars}
     waiting = []
     for r in t.rides.values():
@@ -159,6 +167,35 @@ def assign(t: Turn) -> None:
             everything = True
             rest = sorted(waiting, key=key)
             order, i = rest[next(k for k, r in enumerate(rest) if r is ride) + 1 :], 0
+
+
+def hand_over(t: Turn) -> None:
+    """A car fell idle with nothing planned: it takes the ride, among those another car has not
+    been called for yet, that it finishes soonest before its car would, by `HANDOVER_GAIN_S` at
+    least (the estimates do not know the people on the way). `shared` only: Open-RMF's
+    first-come-first-served lift queues keep their rides."""
+    for car in t.cars.values():
+        if car.plan or car.phase is not Phase.idle or not car.assignable:
+            continue
+        best: tuple[float, Ride, Insertion] | None = None
+        for ride in t.rides.values():
+            other = t.cars.get(ride.elevator_id or "")
+            if ride.state is not RideState.assigned or other is None or other is car:
+                continue
+            if not car.serves(ride.origin, ride.destination):
+                continue
+            found = insertion(t, car, ride)
+            if found is None:
+                continue
+            there = completion_times(other.profile, start_floor(other), other.plan)
+            gain = there.get(ride.id, 0.0) - found.completion_s
+            if gain >= HANDOVER_GAIN_S and (best is None or gain > best[0]):
+                best = (gain, ride, found)
+        if best is not None:
+            _, ride, found = best
+            t.unassign(ride, cause=f"{car.id} is free: it finishes the ride sooner")
+            t.fleet.memo.forget(ride.id)
+            give(t, car, t.rides[ride.id], found)
 
 
 def give(t: Turn, car: Car, ride: Ride, found: Insertion) -> None:
