@@ -20,6 +20,7 @@ import random
 from dataclasses import dataclass
 
 from bench.fleet.model import DT, HORIZON_S, OPEN, THINK_S, TRANSFER_S, Result, Robot
+from broker.core.car import Phase as CarPhase
 from broker.core.config import DispatchConfig, Policy
 from broker.core.dispatcher import Dispatcher
 from broker.core.effects import Effect, HoldDoor, PressFloor, ReleaseDoor, RideChanged
@@ -196,8 +197,13 @@ class BrokeredFleet:
         after = self.rides[ride.id]
         if observation is Observation.door_opening and after.state is RideState.riding:
             # told to stay: on the way (right), or at its floor but not yet verified
-            car = self.sims[ride.elevator_id or ""].car
-            self.result.unverified_at_target += car.level_floor == ride.destination
+            car_id = ride.elevator_id or ""
+            floor = self.sims[car_id].car.level_floor
+            self.result.unverified_at_target += floor == ride.destination
+            planned = self.d.cars[car_id]
+            bound_for = planned.plan[0].floor if planned.plan else None
+            at_stop = planned.phase is CarPhase.at_stop
+            self.result.unverified_stops += floor == bound_for and not at_stop
 
     def _count_aboard(self, car_id: str) -> None:
         aboard = sum(

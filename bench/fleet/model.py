@@ -77,6 +77,7 @@ class Result:
     wrong_floor: int = 0
     stays: int = 0
     unverified_at_target: int = 0  # stops at the robot's own floor that it was told to stay at
+    unverified_stops: int = 0  # stops at the floor the car was bound for, not verified there
     waits: list[float] = field(default_factory=list)
     journeys: list[float] = field(default_factory=list)
     sim_s: float = 0.0
@@ -85,7 +86,8 @@ class Result:
 
     def add(self, other: Result) -> None:
         """Sum `other` into this one (a total over seeds)."""
-        for name in ("done", "failed", "wrong_floor", "stays", "unverified_at_target", "stuck"):
+        counts = ("done", "failed", "wrong_floor", "stays", "unverified_at_target", "stuck")
+        for name in (*counts, "unverified_stops"):
             setattr(self, name, getattr(self, name) + getattr(other, name))
         self.waits += other.waits
         self.journeys += other.journeys

@@ -106,7 +106,7 @@ def assign(t: Turn) -> None:
     if t.now < memo.now:
         memo.reset()
     memo.now = t.now
-    if t.config.policy is Policy.shared:
+    if t.config.policy == Policy.shared:
         hand_over(t)
     aboard: dict[str, dict[str, float]] = {car_id: {} for car_id in t.cars}
     waiting = []

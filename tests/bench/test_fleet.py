@@ -71,3 +71,39 @@ def test_a_car_whose_acceleration_differs_leaves_no_robot_on_a_wrong_floor(
         accel_factor=accel_factor,
     )  # fmt: skip
     assert (result.wrong_floor, result.failed, result.stuck, result.done) == (0, 0, 0, 10)
+
+
+@settings(max_examples=10, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(
+    seed=st.integers(0, 1000),
+    cars=st.integers(1, 2),
+    robots=st.integers(1, 4),
+    people=st.sampled_from([0.0, 1.0, 3.0]),
+    speed_factor=st.sampled_from([0.5, 1.0, 2.0]),
+    barometer=st.sampled_from([None, 0.3]),
+)
+def test_the_oracle_verifies_every_stop_it_is_bound_for_at_once_and_never_errs(
+    seed, cars, robots, people, speed_factor, barometer
+) -> None:
+    """Told each car's true floor at every stop, the broker has nothing left to verify: no stop
+    at the floor the car was bound for is left unverified (no probe), no wrong floor, every
+    ride done, whatever the car's real speed."""
+    result = simulate(
+        tower(cars, 6), "oracle", robots=robots, rides=robots * 3, people=people, seed=seed,
+        barometer=barometer, speed_factor=speed_factor,
+    )  # fmt: skip
+    assert (result.wrong_floor, result.failed, result.stuck) == (0, 0, 0)
+    assert result.done == len(result.journeys) == robots * 3
+    assert result.unverified_stops == 0
+
+
+def test_without_the_oracle_some_stops_are_left_to_verify() -> None:
+    """The same world with the kinematic model alone (no barometer, cars twice as slow as the
+    site file says): stops at the floor the car was bound for that it could not verify at
+    once, each a probe; the oracle's count of them above is a real zero."""
+    site = tower(1, 6)
+    shared = simulate(site, "shared", robots=2, rides=10, people=3.0, seed=3, speed_factor=0.5)
+    assert shared.unverified_stops > 0
+    assert shared.wrong_floor == 0
+    oracle = simulate(site, "oracle", robots=2, rides=10, people=3.0, seed=3, speed_factor=0.5)
+    assert (oracle.unverified_stops, oracle.wrong_floor, oracle.done) == (0, 0, 10)
