@@ -156,9 +156,7 @@ def main() -> None:
     if mismatch:
         print("\ncars faster or slower than the site file says (the broker is not told):\n")
         table(columns, mismatch)
-    ours, base, oracle, paper = (
-        totals[k] for k in ("shared", "fcfs_exclusive", "oracle", "paper")
-    )
+    ours, base, oracle, paper = (totals[k] for k in ("shared", "fcfs_exclusive", "oracle", "paper"))
     wait = {name: mean(r.waits) for name, r in totals.items()}
     trip = {name: mean(r.journeys) for name, r in totals.items()}
     wait_reduction = 1.0 - wait["shared"] / wait["fcfs_exclusive"]
@@ -166,7 +164,8 @@ def main() -> None:
     brokered = [ours, base, oracle, *mismatch.values()]
     print(
         f"\nshared against fcfs_exclusive: mean wait {1.0 - wait_reduction:.2f}x "
-        f"(reduction {wait_reduction:.2f}), mean trip {trip['shared'] / trip['fcfs_exclusive']:.2f}x"
+        f"(reduction {wait_reduction:.2f}), mean trip "
+        f"{trip['shared'] / trip['fcfs_exclusive']:.2f}x"
         f"; against oracle: mean trip {trip_ratio:.2f}x, mean wait "
         f"{wait['shared'] / wait['oracle']:.2f}x; wrong floors: brokered "
         f"{sum(r.wrong_floor for r in brokered)}/{sum(len(r.journeys) for r in brokered)}, "
