@@ -12,6 +12,8 @@ the dispatcher's promises on it.
 - ``shared``: this broker (group assignment, shared rides, verified arrival);
 - ``fcfs_exclusive``: the same broker with Open-RMF's lift policy: one ride at a time per car,
   first come first served;
+- ``oracle``: ``shared`` told each car's true floor at every stop (floor feedback), the lower
+  bound of what verification costs;
 - ``paper``: the paper's procedure with no broker: each robot presses the buttons itself and
   takes the first door opening after the door closed as its arrival (Palacín et al. 2023,
   Tables 2-3; robots wait for a car no other robot uses).
