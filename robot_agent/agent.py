@@ -74,6 +74,7 @@ class RideOutcome:
     entered: bool = False
     exited: bool = False
     reason: str = ""
+    stays: int = 0  # door openings in the car it was told to stay at
 
     @property
     def completed(self) -> bool:
@@ -93,8 +94,15 @@ class _Ride:
     arrived: bool = False
     entered: bool = False
     exited: bool = False
+    stays: int = 0
     polled_at: float = 0.0
     alerted: set[str] = field(default_factory=set)
+
+    def outcome(self, reason: str = "") -> RideOutcome:
+        v = self.view
+        return RideOutcome(
+            v.id, v.destination, v.state, self.entered, self.exited, reason, self.stays
+        )
 
 
 class GaveUp(Exception):
@@ -116,6 +124,7 @@ class Agent:
         self.bounds = bounds or Bounds()
         self.alerts: list[str] = []
         self.stuck = 0  # rides past a bound they cannot recover from (`STUCK_ALERTS`)
+        self.ride_id: str | None = None  # the ride under way
         self.status = "idle"
         self._on_alert = on_alert
         self._requests = 0
@@ -151,6 +160,7 @@ class Agent:
             return RideOutcome(None, destination, "not_requested", reason=str(exc))
         procedure, _ = proc.RideProcedure.start(at_hall=True)
         ride = _Ride(view, procedure, phase_since=self.clock.now())
+        self.ride_id = view.id
         self.status = f"ride {view.id}: {procedure.phase}"
         try:
             return await self._follow(ride)
@@ -224,6 +234,8 @@ class Agent:
         else:
             kind, value = report.observation.value, report.value
             ride.view = await self._query(lambda: self.broker.observe(ride_id, kind, value))
+            opening = report.observation is proc.ObservationKind.door_opening
+            ride.stays += opening and ride.view.instruction == "stay_in_car"
 
     async def _act(self, ride: _Ride, now: float) -> None:
         """Start the pending action once it may start; note a finished drive."""
@@ -297,9 +309,7 @@ class Agent:
         if ride.procedure.stranded:  # the broker ended the ride with the robot in the car
             reason = f"ride ended ({ride.view.state}) with the robot in the car"
             await self._alert(ride, "stranded", reason)
-        return RideOutcome(
-            ride.view.id, ride.view.destination, ride.view.state, ride.entered, ride.exited, reason
-        )
+        return ride.outcome(reason)
 
     async def _give_up(self, ride: _Ride, reason: str) -> RideOutcome:
         log.warning("%s: giving ride %s up: %s", self.robot_id, ride.view.id, reason)
@@ -309,9 +319,7 @@ class Agent:
             )
         except GaveUp as exc:
             await self._alert(ride, "cancel", f"cannot cancel ride {ride.view.id}: {exc}")
-        return RideOutcome(
-            ride.view.id, ride.view.destination, ride.view.state, ride.entered, ride.exited, reason
-        )
+        return ride.outcome(reason)
 
     # -- the broker -----------------------------------------------------------------------
     async def _keep_alive(self, now: float) -> None:

@@ -53,6 +53,7 @@ class FleetReport:
     entered: int = 0
     exited: int = 0
     arrived: int = 0  # left the car on the ride's destination floor (the car's truth)
+    stays: int = 0  # stops in the car it was told to stay at (people's stops on the way)
     wrong_floor: int = 0
     stuck: int = 0
     given_up: int = 0
@@ -70,6 +71,7 @@ class FleetReport:
             "entered": self.entered,
             "exited": self.exited,
             "arrived": self.arrived,
+            "stayed_in": self.stays,
             "wrong_floor": self.wrong_floor,
             "stuck": self.stuck,
             "given_up": self.given_up,
@@ -163,6 +165,7 @@ class SimFleet:
             report.completed += sum(o.completed for o in outcomes)
             report.entered += sum(o.entered for o in outcomes)
             report.exited += sum(o.exited for o in outcomes)
+            report.stays += sum(o.stays for o in outcomes)
             exited = [o for o in outcomes if o.exited]
             report.arrived += sum(
                 e.floor == o.destination for e, o in zip(robot.body.exits, exited, strict=False)

@@ -13,6 +13,7 @@ import socket
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 from dataclasses import dataclass
+from typing import Any
 
 import httpx
 import uvicorn
@@ -96,6 +97,7 @@ async def running_broker(
     live: LiveSettings | None = None,
     clock: Clock | None = None,
     zenoh: ZenohSettings | None = None,
+    zenoh_session: Any = None,
 ) -> AsyncIterator[Broker]:
     """The broker; its robot API on zenoh only with `zenoh` (e.g. `zenoh_on_free_port()`),
     so that tests never collide on zenoh's default port."""
@@ -113,6 +115,7 @@ async def running_broker(
         site,
         adapter_factory=lambda spec: open_adapter(spec, options=FAST_ADAPTER),
         clock=clock,
+        zenoh_session=zenoh_session,
     )
     server = uvicorn.Server(
         uvicorn.Config(app, host="127.0.0.1", port=0, log_level="warning", lifespan="on")
