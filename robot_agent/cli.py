@@ -5,6 +5,10 @@
   open, registered at the survey's poses, voxel-filtered) and written where the site file says.
 - ``evaluate door --site FILE --out DIR``: the paper's Sections 4.1/4.2 in simulation.
 - ``evaluate radish --log FILE [--scans N] --out DIR``: ICP on a real CARMEN log.
+- ``agent run --site FILE --robot ID --token T --connect ENDPOINT --mission FILE``: one robot
+  running its mission against the broker's zenoh robot API (docs/robot-agent.md), its body
+  simulated (`robot_agent.sim_robot`) in the cars' ground truth that ``serve --emulate``
+  publishes; ``--speedup`` must be the broker's and the emulator's. Prints a report line.
 """
 
 from __future__ import annotations
@@ -43,6 +47,21 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     radish.add_argument("--out", required=True, type=Path)
     radish.add_argument("--seed", type=int, default=0)
     radish.set_defaults(func=_evaluate_radish)
+
+    agent = subparsers.add_parser("agent", help="the robot agent")
+    agent_sub = agent.add_subparsers(dest="agent_command", required=True, metavar="ACTION")
+    run = agent_sub.add_parser("run", help="run one robot's mission (its body simulated)")
+    run.add_argument("--site", required=True, type=Path, help="site file (YAML)")
+    run.add_argument("--robot", required=True, help="the robot's id")
+    run.add_argument("--token", required=True, help="the robot's token (elevator-broker token)")
+    run.add_argument(
+        "--connect", action="append", required=True, help="zenoh endpoint of the broker"
+    )
+    run.add_argument("--mission", required=True, type=Path, help="mission file (YAML)")
+    run.add_argument("--speedup", type=float, default=1.0, help="the emulator's speedup")
+    run.add_argument("--seed", type=int, default=0)
+    run.add_argument("--duration", type=float, help="stop after this many seconds")
+    run.set_defaults(func=_agent_run)
 
 
 def _maps_build(args: argparse.Namespace) -> int:
@@ -118,3 +137,37 @@ def _site(path: Path) -> Site:
         return load_site(path)
     except SiteFileError as exc:
         raise CommandError(str(exc)) from exc
+
+
+def _agent_run(args: argparse.Namespace) -> int:
+    import asyncio
+    import logging
+
+    from fleet_tasks import Clock
+    from robot_agent.link import LinkError
+    from robot_agent.mission import load_mission
+    from robot_agent.sim_fleet import RobotSetup, SimFleet
+
+    logging.basicConfig(level=logging.WARNING, format="%(asctime)s %(levelname)s %(message)s")
+    site = _site(args.site)
+    try:
+        mission = load_mission(args.mission, site)
+    except RobotAgentError as exc:
+        raise CommandError(str(exc)) from exc
+    if not args.speedup > 0:
+        raise CommandError(f"--speedup must be > 0, not {args.speedup}")
+    setup = RobotSetup(args.robot, args.token, (mission,), seed=args.seed)
+
+    async def run() -> str:
+        fleet = SimFleet(site, [setup], connect=args.connect, clock=Clock(speedup=args.speedup))
+        try:
+            await fleet.start()
+            return (await fleet.run(args.duration)).line()
+        finally:
+            await fleet.aclose()
+
+    try:
+        print(asyncio.run(run()))
+    except (LinkError, ValueError) as exc:
+        raise CommandError(str(exc)) from exc
+    return 0
