@@ -34,9 +34,10 @@ from pathlib import Path  # noqa: E402
 import numpy as np  # noqa: E402
 
 from robot_agent.floor_maps import FloorMaps  # noqa: E402
+from robot_agent.motion import BaseState, WheelOdometry  # noqa: E402
 from robot_agent.scan import points_in_sensor  # noqa: E402
 from robot_agent.se2 import transform_points  # noqa: E402
-from robot_agent.senses import Odometry, Senses  # noqa: E402
+from robot_agent.senses import Senses  # noqa: E402
 from robot_agent.survey import survey_poses  # noqa: E402
 from site_model import load_site  # noqa: E402
 
@@ -77,13 +78,13 @@ def bench_scenario(maps: FloorMaps, name: str, scans: int, seed: int) -> dict[st
     senses = Senses(maps, floor="1", pose=believed, seed=seed)
     # a twin in lockstep (same seed, same inputs: the same state) runs the whole step
     twin = Senses(maps, floor="1", pose=believed, seed=seed)
-    odometry = Odometry(seed=seed + 1)
+    odometry = WheelOdometry(np.zeros(3), np.random.default_rng(seed + 1))
     parts: dict[str, list[float]] = {"lidar": [], "localise": [], "door": [], "step": []}
     fixes: Counter[str] = Counter()
     doors = 0
     scene = maps.scene("1")
     for k in range(poses.shape[0] - 1):
-        delta = odometry.delta(poses[k], poses[k + 1])
+        delta = odometry.update(BaseState(*poses[k]), BaseState(*poses[k + 1]))
         doors_now = {"E1": float(fractions[k]), "E2": 0.0}
         t0 = time.perf_counter()
         ranges = senses.lidar.scan("1", poses[k + 1], doors_now, people)

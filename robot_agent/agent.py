@@ -109,6 +109,10 @@ class GaveUp(Exception):
     """The ride is abandoned; the message says why."""
 
 
+class Refused(GaveUp):
+    """The broker answered with an error (`BrokerError` in ``__cause__``)."""
+
+
 class Agent:
     def __init__(
         self,
@@ -225,6 +229,18 @@ class Agent:
                 await self._alert(ride, "unreachable", f"cannot read ride {ride.view.id}: {exc}")
 
     async def _report(self, ride: _Ride, report: proc.Report) -> None:
+        """Send one report; one the ride has moved past (a 409: a sighting or `crowded` in a
+        state that takes none) changes nothing, and the ride is re-read at the next step."""
+        try:
+            await self._send(ride, report)
+        except Refused as exc:
+            cause = exc.__cause__
+            if not (isinstance(cause, BrokerError) and cause.status == 409):
+                raise
+            log.info("%s: %s not taken in ride %s: %s", self.robot_id, report, ride.view.id, cause)
+            ride.polled_at = float("-inf")
+
+    async def _send(self, ride: _Ride, report: proc.Report) -> None:
         ride_id = ride.view.id
         if isinstance(report, proc.ProgressReport):
             progress = report.progress.value
@@ -345,7 +361,7 @@ class Agent:
                 last = exc
             except Exception as exc:
                 if not _transient(exc):
-                    raise GaveUp(f"the broker refused: {exc}") from exc
+                    raise Refused(f"the broker refused: {exc}") from exc
                 last = exc
             await self.clock.sleep(min(0.5 * 2**attempt, 5.0))
         raise GaveUp(f"no answer after {self.bounds.query_tries} tries: {last}")

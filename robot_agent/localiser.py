@@ -25,7 +25,7 @@ people and other unmapped things. How the pose was fixed (`Fix`):
   position along the car's depth (``in_car``); when ICP is not trusted there it is the
   prediction alone (``odometry``). Both count as trusted: the robot drives about 2 m in
   a straight line and turns on the spot to get there, and the odometry's drift over that
-  is a few cm (2 % of the distance by default, `robot_agent.senses.Odometry`), and none
+  is a few cm (a few % of the distance, `robot_agent.motion.WheelOdometry`), and none
   while it stands. A car is never relocalised in: two cars look alike from inside.
 """
 

@@ -7,7 +7,6 @@ robot perceives (`Percept`): the pose estimate and whether to trust it, the door
 elevator it is at or in (`DoorView`), and the scan itself. Its parts, usable alone:
 
 - `Lidar`: the simulated UTM-30LX of one robot (`robot_agent.lidar_sim`), seeded per robot;
-- `Odometry`: the base's noisy motion increments, seeded per robot;
 - `robot_agent.localiser.Localiser`: predict by odometry, correct by ICP, relocalise when
   lost, and in a car trust only what the car's walls fix;
 - `DoorWatcher`: one elevator's door from the hall waypoint or from inside the car
@@ -40,10 +39,10 @@ from robot_agent.floor_maps import FloorMaps
 from robot_agent.lidar_sim import simulate_scan
 from robot_agent.localiser import Fix, Localiser, LocaliserConfig, check_pose
 from robot_agent.scan import UTM_30LX, LaserSpec, points_in_sensor
-from robot_agent.se2 import compose, invert, transform_points, wrap_angle
+from robot_agent.se2 import transform_points, wrap_angle
 from robot_agent.survey import FloorScene
 
-__all__ = ["DoorView", "DoorWatcher", "Lidar", "Odometry", "Percept", "Senses", "door_in_view"]
+__all__ = ["DoorView", "DoorWatcher", "Lidar", "Percept", "Senses", "door_in_view"]
 
 FloatArray = NDArray[np.float64]
 
@@ -74,33 +73,6 @@ class Lidar:
         return simulate_scan(
             scene.world, pose, self.spec, door_fractions=fractions, people=circles, rng=self._rng
         )
-
-
-class Odometry:
-    """A base's odometry: the motion between two true poses ``(3,)`` as an increment in the
-    base's frame ``(3,)`` (``compose(previous, delta) = current``), with noise growing with
-    the motion: `sigma_m_per_m` of the distance on each axis, `sigma_rad_per_rad` of the turn
-    plus `sigma_rad_per_m` per metre driven. Seeded per robot; no noise when standing."""
-
-    def __init__(
-        self,
-        *,
-        seed: int,
-        sigma_m_per_m: float = 0.02,
-        sigma_rad_per_rad: float = 0.01,
-        sigma_rad_per_m: float = 0.005,
-    ) -> None:
-        self._rng = np.random.default_rng(seed)
-        self.sigmas = (sigma_m_per_m, sigma_rad_per_rad, sigma_rad_per_m)
-
-    def delta(self, previous_pose: FloatArray, pose: FloatArray) -> FloatArray:
-        truth = compose(invert(check_pose(previous_pose, "previous pose")), check_pose(pose))
-        per_m, per_rad, rad_per_m = self.sigmas
-        distance, turn = float(np.hypot(truth[0], truth[1])), abs(float(truth[2]))
-        noise = self._rng.normal(0.0, 1.0, 3) * np.array(
-            [per_m * distance, per_m * distance, per_rad * turn + rad_per_m * distance]
-        )
-        return np.array([truth[0] + noise[0], truth[1] + noise[1], truth[2] + noise[2]])
 
 
 @dataclass(frozen=True)

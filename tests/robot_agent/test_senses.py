@@ -15,9 +15,10 @@ from robot_agent.door_state import DoorState
 from robot_agent.errors import ScanError, SensesError
 from robot_agent.floor_maps import FloorMaps
 from robot_agent.localiser import Fix
+from robot_agent.motion import BaseState, WheelOdometry
 from robot_agent.scan import UTM_30LX
 from robot_agent.se2 import compose, wrap_angle
-from robot_agent.senses import DoorWatcher, Odometry, Percept, Senses
+from robot_agent.senses import DoorWatcher, Percept, Senses
 from robot_agent.survey import survey_poses
 from site_model import Site
 
@@ -36,10 +37,15 @@ def _error_m(percept: Percept, truth: np.ndarray) -> float:
     return float(np.hypot(*(percept.pose_estimate[:2] - truth[:2])))
 
 
+def _odometry(seed: int) -> WheelOdometry:
+    """The base's wheel odometry (`robot_agent.motion`), seeded."""
+    return WheelOdometry(np.zeros(3), np.random.default_rng(seed))
+
+
 def _drive(
     senses: Senses,
     poses: np.ndarray,
-    odometry: Odometry,
+    odometry: WheelOdometry,
     *,
     floor: str = "1",
     fractions: Iterable[float] | None = None,
@@ -54,7 +60,7 @@ def _drive(
         senses.step(
             true_pose=b,
             floor=floor,
-            odometry=odometry.delta(a, b),
+            odometry=odometry.update(BaseState(*a), BaseState(*b)),
             door_fractions={"E1": f, "E2": 0.0},
             people=people,
         )
@@ -109,7 +115,7 @@ def test_a_broken_cache_file_is_rebuilt(site: Site, maps: FloorMaps, tmp_path: P
 def test_icp_tracks_the_truth_along_the_corridor_from_noisy_odometry(maps: FloorMaps) -> None:
     path = _corridor()  # 0.05 m a scan: 0.5 m/s at 10 Hz
     senses = Senses(maps, floor="1", pose=path[0], seed=1)
-    percepts = _drive(senses, path, Odometry(seed=2))
+    percepts = _drive(senses, path, _odometry(2))
     errors = np.array([_error_m(p, t) for p, t in zip(percepts, path[1:], strict=True)])
     headings = np.array(
         [
@@ -124,9 +130,9 @@ def test_icp_tracks_the_truth_along_the_corridor_from_noisy_odometry(maps: Floor
     assert senses.localiser.lost_scans == 0
     # odometry alone would have drifted far more
     dead = path[0].copy()
-    odometry = Odometry(seed=2)
+    odometry = _odometry(2)
     for a, b in itertools.pairwise(path):
-        dead = compose(dead, odometry.delta(a, b))
+        dead = compose(dead, odometry.update(BaseState(*a), BaseState(*b)))
     assert np.hypot(*(dead[:2] - path[-1][:2])) > 5 * np.percentile(errors, 95)
 
 
@@ -138,7 +144,7 @@ def test_a_kidnapped_robot_is_relocalised_or_reported_lost(
     never a trusted pose more than 5 cm off; back within 5 cm once trusted again."""
     start = np.array([6.0 + 3 * seed, 1.5, 0.0])
     senses = Senses(maps, floor="1", pose=start, seed=10 + seed)
-    odometry = Odometry(seed=20 + seed)
+    odometry = _odometry(20 + seed)
     before = start + np.outer(np.arange(11) * 0.05, [1.0, 0.0, 0.0])
     assert all(p.pose_ok for p in _drive(senses, before, odometry))
     kidnapped = before[-1] + np.array([jump, 0.6, 0.2])
@@ -166,9 +172,7 @@ def test_the_hall_view_reads_the_door_opening_and_says_open_only_once_fully_open
 ) -> None:
     fractions = _door_cycle()
     senses = Senses(maps, floor="1", pose=WP_E1 + np.array([0.03, -0.02, 0.01]), seed=5)
-    percepts = _drive(
-        senses, _standing(WP_E1, fractions.size), Odometry(seed=6), fractions=fractions
-    )
+    percepts = _drive(senses, _standing(WP_E1, fractions.size), _odometry(6), fractions=fractions)
     views = [p.door for p in percepts]
     assert all(v is not None and v.elevator_id == "E1" and not v.inside for v in views)
     e1 = maps.scene("1").elevator("E1")
@@ -198,7 +202,7 @@ def test_people_in_the_car_make_it_crowded_once_the_door_is_open(maps: FloorMaps
     percepts = _drive(
         senses,
         _standing(WP_E1, fractions.size),
-        Odometry(seed=8),
+        _odometry(8),
         fractions=fractions,
         people=PERSON_IN_E1,
     )
@@ -214,7 +218,7 @@ def test_people_in_the_car_make_it_crowded_once_the_door_is_open(maps: FloorMaps
 def test_inside_the_car_facing_the_door_it_sees_the_door_open_at_a_stop(maps: FloorMaps) -> None:
     """Drive in (door open), turn to face the door, the door closes, the car travels, the
     door opens at floor 0: the robot sees it open from inside, then leaves on floor 0."""
-    odometry = Odometry(seed=9)
+    odometry = _odometry(9)
     senses = Senses(maps, floor="1", pose=WP_E1, seed=11)
     steps = round((WP_E1I[1] - WP_E1[1]) / 0.05)
     enter = WP_E1 + np.outer(np.linspace(0.0, 1.0, steps + 1), WP_E1I - WP_E1)
@@ -250,7 +254,7 @@ def test_the_door_is_not_read_when_out_of_view_or_away_from_an_elevator(maps: Fl
     senses = Senses(maps, floor="1", pose=WP_E1, seed=12)
     facing_away = np.array([16.0, 1.8, -np.pi / 2])
     turn = WP_E1 + np.outer(np.linspace(0.0, 1.0, 10), facing_away - WP_E1)
-    percepts = _drive(senses, turn, Odometry(seed=13), fractions=np.ones(9))
+    percepts = _drive(senses, turn, _odometry(13), fractions=np.ones(9))
     assert percepts[0].door is not None and percepts[0].door.elevator_id == "E1"
     assert percepts[-1].door is None  # the door is behind the laser's blind wedge
     at_e2 = senses.step(
