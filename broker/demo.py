@@ -116,7 +116,7 @@ def _demo(args: argparse.Namespace) -> int:
     ]
     people = 1.0 if args.people_rate is None else args.people_rate
     report = asyncio.run(_run(args, site, robots, people, args.duration, not args.headless))
-    print(report.line(sim_s=f"{args.duration:g}", seed=args.seed))
+    print(f"\n{report.line(sim_s=f'{args.duration:g}', seed=args.seed)}")
     return 0
 
 
@@ -264,20 +264,30 @@ async def _show(
     fleet: SimFleet, run: asyncio.Task[FleetReport], clock: Clock, duration_s: float | None
 ) -> None:
     """The robots and the counts, refreshed twice a second, until the run ends."""
+    from rich.console import Group
     from rich.live import Live
     from rich.table import Table
 
     begun = clock.now()
 
-    def view() -> Table:
+    def view() -> Group:
         report = fleet.report()
         title = f"t = {clock.now() - begun:.0f} s" + (f" of {duration_s:g}" if duration_s else "")
-        table = Table(title=f"fleet demo, {title} (simulated)", caption=report.line())
+        robots = Table(title=f"fleet demo, {title} (simulated)")
         for column in ("robot", "floor", "doing"):
-            table.add_column(column)
+            robots.add_column(column)
         for robot_id, floor, doing in fleet.status():
-            table.add_row(robot_id, floor, doing)
-        return table
+            robots.add_row(robot_id, floor, doing)
+        cars = Table(title="cars (the emulator's truth)")
+        for column in ("car", "floor", "door open", "people"):
+            cars.add_column(column)
+        for car_id, truth in sorted(fleet.truths.items()):
+            moving = f"moving {truth.direction}" if truth.moving else "-"
+            door = f"{100 * truth.door_fraction:.0f} %"
+            cars.add_row(car_id, truth.floor or moving, door, str(truth.load))
+        counts = f"rides {report.rides}, completed {report.completed}, wrong floor "
+        counts += f"{report.wrong_floor}, stuck {report.stuck}, stayed in {report.stays}"
+        return Group(robots, cars, counts)
 
     with Live(view(), refresh_per_second=2, transient=False) as shown:
         while not run.done():

@@ -71,14 +71,14 @@ class World:
         self.emulator, self.site, self.broker, self.building = emulator, site, broker, building
         self.fleets: list[SimFleet] = []
 
-    async def fleet(self, *robots: tuple[str, Mission]) -> SimFleet:
+    async def fleet(self, *robots: tuple[str, Mission], bounds: Bounds = BOUNDS) -> SimFleet:
         setups = [
             RobotSetup(rid, await make_token(self.broker.database_url, robot=rid), (m,), seed=n)
             for n, (rid, m) in enumerate(robots)
         ]
         fleet = SimFleet(
             self.site, setups, connect=[self.broker.zenoh_endpoint], clock=self.broker.clock,
-            bounds=BOUNDS, building=self.building,
+            bounds=bounds, building=self.building,
         )  # fmt: skip
         self.fleets.append(fleet)
         await fleet.start()
@@ -211,3 +211,21 @@ async def test_the_agent_survives_a_broker_restart_mid_ride(tmp_path, building) 
             await fleet.aclose()
         session.close()
     assert (report.completed, report.arrived, report.wrong_floor) == (1, 1, 0)
+
+
+async def test_a_car_that_never_comes_is_given_up_after_its_bound(
+    empty_database_url, building
+) -> None:
+    async with world(empty_database_url, building) as w:
+        engine = w.broker.app.state.engine
+        await engine.set_mode(elevator_id="E1", mode=Mode.operator_hold, reason="held", actor="t")
+        fleet = await w.fleet(("amr-1", ride("0", "2")), bounds=Bounds(car_wait_s=30))
+        report = await fleet.run(900)
+        agent = fleet.robots[0].agent
+        outcomes = [o for leg in fleet.robots[0].runner.results for o in leg.rides]
+        rides = [await engine.ride(o.ride_id) for o in outcomes]
+    assert report.completed == 0 and report.missions_done == 0 and report.stuck == 0
+    assert len(outcomes) == 3, "asked three times, each given up"
+    assert all(o.reason == "no car in 30 s" for o in outcomes), outcomes
+    assert all(r is not None and r.state.value == "cancelled" for r in rides)
+    assert any("mission stopped" in a for a in agent.alerts)
