@@ -43,11 +43,11 @@ class Rectangles:
     def inside(self, points_in_map: FloatArray) -> NDArray[np.bool_]:
         """Whether each point ``(N, 2)`` is inside each rectangle: ``(R, N)``."""
         local = (points_in_map[None, :, :] - self.centres[:, None, :]) @ self.axes.T  # (R,N,2)
-        return (np.abs(local) <= self.half_sizes[:, None, :]).all(axis=2)
+        return np.asarray((np.abs(local) <= self.half_sizes[:, None, :]).all(axis=2))
 
     def inside_any(self, points_in_map: FloatArray) -> NDArray[np.bool_]:
         """Whether each point ``(N, 2)`` is inside any of the rectangles: ``(N,)``."""
-        return self.inside(points_in_map).any(axis=0)
+        return np.asarray(self.inside(points_in_map).any(axis=0))
 
     def corners(self) -> FloatArray:
         """Corners ``(R, 4, 2)`` counter-clockwise, for plots."""

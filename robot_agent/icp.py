@@ -326,7 +326,7 @@ def _assess(
     angle = 0.5 * math.atan2(2 * sxy, sxx - syy) + math.pi / 2  # direction of the weak one
     estimate = np.array([trans.real, trans.imag, cmath.phase(rot)])
     jump_m = abs(trans - complex(guess[0], guess[1]))
-    jump_rad = abs(wrap_angle(estimate[2] - guess[2]))
+    jump_rad = abs(float(wrap_angle(estimate[2] - guess[2])))
 
     scan_points = scan.shape[0]
     degenerate = weak < max(config.min_weak_constraint, config.min_weak_fraction * active)

@@ -17,6 +17,7 @@ from __future__ import annotations
 import json
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -119,7 +120,9 @@ def door_fractions_from_truth(
     fractions: dict[str, float] = {}
     for elevator_id, message in truths.items():
         try:
-            truth = json.loads(message) if isinstance(message, bytes | str) else dict(message)
+            truth: dict[str, Any] = (
+                json.loads(message) if isinstance(message, bytes | str) else dict(message)
+            )
             fraction = float(truth["door_fraction"])
             here = truth["floor"] == floor and not truth.get("moving", False)
         except (ValueError, TypeError, KeyError) as exc:

@@ -97,7 +97,7 @@ class NearestPointGrid:
         ij = uv.astype(np.intp)
         return self.nearest.take(ij[0::2] * self.shape[1] + ij[1::2], mode="clip").astype(np.intp)
 
-    def query(self, points_in_map: FloatArray) -> tuple[NDArray[np.intp], FloatArray]:
+    def query(self, points_in_map: FloatArray) -> tuple[NDArray[np.int32], FloatArray]:
         """Index ``(N,)`` of the closest map point of points ``(N, 2)``, and the distance."""
         index, _, distance = self.closest(points_in_map[:, 0] + 1j * points_in_map[:, 1])
         return index, distance

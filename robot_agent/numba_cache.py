@@ -22,10 +22,15 @@ __all__ = ["cache_kernels", "kernel_cache_dir"]
 PACKAGE_DIR = Path(__file__).resolve().parent
 
 
+def _cache_dir_setting() -> str:
+    """numba's ``NUMBA_CACHE_DIR`` setting ('' when unset)."""
+    return str(getattr(config, "CACHE_DIR", "") or "")
+
+
 def kernel_cache_dir() -> Path:
     """The folder of our kernels' cache: ``NUMBA_CACHE_DIR`` if set, else the user's."""
-    if config.CACHE_DIR:
-        return Path(config.CACHE_DIR)
+    if _cache_dir_setting():
+        return Path(_cache_dir_setting())
     base = AppDirs(appname="fleet-elevator-broker", appauthor=False).user_cache_dir
     return Path(base) / "numba"
 
@@ -39,7 +44,7 @@ class _UserCacheLocator(caching.UserWideCacheLocator):
 
     @classmethod
     def from_function(cls, py_func: object, py_file: str) -> _UserCacheLocator | None:
-        if config.CACHE_DIR or Path(os.path.abspath(py_file)).parent != PACKAGE_DIR:
+        if _cache_dir_setting() or Path(os.path.abspath(py_file)).parent != PACKAGE_DIR:
             return None  # NUMBA_CACHE_DIR wins; other packages keep numba's defaults
         return super().from_function(py_func, py_file)
 

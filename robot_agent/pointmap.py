@@ -136,7 +136,8 @@ def save_map(path: str | Path, point_map: PointMap) -> None:
         meta["free_space"] = {"origin": fs.origin.tolist(), "cell_m": fs.cell_m}
         members |= {"hits": fs.hits, "misses": fs.misses}
     with path.open("wb") as f:
-        np.savez_compressed(f, meta=np.array(json.dumps(meta)), **members)
+        # (numpy's stub types **kwargs as allow_pickle)
+        np.savez_compressed(f, meta=np.array(json.dumps(meta)), **members)  # type: ignore[arg-type]
 
 
 def load_map(path: str | Path) -> PointMap:
@@ -205,4 +206,9 @@ def _free_space(
     for name, a in (("hits", hits), ("misses", misses)):
         if a.dtype != np.uint16 or a.ndim != 2 or a.shape != hits.shape or 0 in a.shape:
             raise MapFormatError(f"{path}: {name!r} must be uint16 (nx, ny), as 'hits'")
-    return FreeSpaceGrid(hits, misses, np.array(origin, dtype=np.float64), float(cell))
+    return FreeSpaceGrid(
+        np.asarray(hits, dtype=np.uint16),
+        np.asarray(misses, dtype=np.uint16),
+        np.array(origin, dtype=np.float64),
+        float(cell),
+    )

@@ -149,7 +149,7 @@ def _geometry(beams: int, params: dict[str, float], given: LaserGeometry) -> Las
         increment = math.radians(fov) / _steps(beams)
     if fov is not None:
         angle_min = -math.radians(fov) / 2
-    elif resolution is not None and angle_min is None:
+    elif resolution is not None and angle_min is None and increment is not None:
         angle_min = -increment * _steps(beams) / 2
     max_range = params.get("max_range_m", given.max_range_m)
     no_return = params.get("max_range_m", given.no_return_m)

@@ -108,7 +108,7 @@ def _door_snapshots(plt: Any, e: DoorEvaluation, path: Path) -> Path:
     for ax, state in zip(axes, _STATES, strict=True):
         ax.plot(*e.map_points[near].T, ".", color="tab:blue", ms=1.5)
         scan = e.snapshots.get(state)
-        counts = np.zeros(3)
+        counts: np.ndarray = np.zeros(3)
         if scan is not None:
             shown = np.all(np.abs(scan - centre) < 2.2, axis=1)
             ax.plot(*scan[shown].T, ".", color="r", ms=2.5)
