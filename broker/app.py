@@ -104,6 +104,7 @@ def create_app(
             api = RobotApi(
                 site_name=site.name,
                 engine=engine,
+                bus=bus,
                 authenticator=authenticator,
                 readers=readers,
                 writer=sessionmaker,

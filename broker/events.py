@@ -26,7 +26,7 @@ from typing import Any, Literal
 @dataclass(frozen=True, slots=True)
 class Event:
     id: int
-    kind: str  # "ride" (a core `Ride`, in wall time) or "elevator" (a `CarSnapshot`)
+    kind: str  # "ride" (a core `Ride`, in wall time), "elevator" (a `CarSnapshot`), "alert"
     at: float  # Unix time it was published
     data: Any = None
 

@@ -37,7 +37,7 @@ from broker.rides.schemas import RideOut
 from broker.state import get_bus, get_engine
 
 router = APIRouter(tags=["events"], responses=ERROR_RESPONSES)
-KINDS = ("ride", "elevator")
+KINDS = ("ride", "elevator", "alert")
 SEND_BUFFER = 32 * 1024  # bytes the socket (the kernel doubles it) and the transport may hold
 
 log = logging.getLogger(__name__)
@@ -45,6 +45,8 @@ log = logging.getLogger(__name__)
 
 def format_event(event: Event) -> str:
     """The event as SSE, its data as the REST API shows the ride or the elevator."""
+    if event.kind == "alert":  # already its view (`AlertOut`)
+        return f"id: {event.id}\nevent: alert\ndata: {event.data.model_dump_json()}\n\n"
     view = RideOut.of(event.data) if event.kind == "ride" else ElevatorOut.of(event.data)
     return f"id: {event.id}\nevent: {event.kind}\ndata: {view.model_dump_json()}\n\n"
 
@@ -90,7 +92,7 @@ async def events(
     bus: Annotated[EventBus, Depends(get_bus)],
     principal: Annotated[Principal, Depends(require_robot_or_operator("viewer"))],
     keepalive_s: Annotated[float, Depends(_keepalive_s)],
-    kinds: Annotated[list[Literal["ride", "elevator"]] | None, Query()] = None,
+    kinds: Annotated[list[Literal["ride", "elevator", "alert"]] | None, Query()] = None,
     last_event_id: Annotated[str | None, Query(max_length=64)] = None,
     last_event_id_header: Annotated[
         str | None, Header(alias="Last-Event-ID", max_length=64)

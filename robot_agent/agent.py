@@ -21,7 +21,8 @@ Every wait is bounded (`Bounds`, in the robot's control seconds) and has a recov
 - driving out of the car: `transfer_s`; an alert, it keeps trying;
 - the ride's end after ``exited``: `done_wait_s`; it goes on (the broker ends it by lease).
 
-Alerts go to `Agent.alerts` and to the broker (`Broker.alert`) for the operators' dashboard.
+Alerts go to `Agent.alerts`, the log, and the broker (`P/robots/<id>/alerts`), which keeps them
+in its audit log and shows them to operators on its event stream.
 """
 
 from __future__ import annotations
@@ -121,8 +122,6 @@ class Agent:
         body: Body,
         clock: Clock,
         bounds: Bounds | None = None,
-        *,
-        on_alert: Callable[[str], Awaitable[None]] | None = None,
     ) -> None:
         self.robot_id, self.broker, self.body, self.clock = robot_id, broker, body, clock
         self.bounds = bounds or Bounds()
@@ -130,7 +129,6 @@ class Agent:
         self.stuck = 0  # rides past a bound they cannot recover from (`STUCK_ALERTS`)
         self.ride_id: str | None = None  # the ride under way
         self.status = "idle"
-        self._on_alert = on_alert
         self._requests = 0
         self._beat_at = float("-inf")
         self._published: dict[str, RideView] = {}  # each ride as last published
@@ -376,14 +374,12 @@ class Agent:
                 return
             ride.alerted.add(key)
             self.stuck += key in STUCK_ALERTS
-        text = f"{self.robot_id}: {message}"
-        log.warning("alert: %s", text)
-        self.alerts.append(text)
-        if self._on_alert is not None:
-            try:
-                await self._on_alert(text)
-            except Exception as exc:
-                log.info("%s: alert not delivered: %s", self.robot_id, exc)
+        log.warning("alert: %s: %s", self.robot_id, message)
+        self.alerts.append(message)
+        try:
+            await self.clock_bound(self.broker.alert(message, ride.view.id if ride else None))
+        except Exception as exc:  # the log has it; the broker may be what is down
+            log.info("%s: alert not delivered: %s", self.robot_id, exc)
 
 
 def _transient(exc: Exception) -> bool:

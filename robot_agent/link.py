@@ -234,6 +234,11 @@ class BrokerLink:
         except (KeyError, ValidationError) as exc:
             raise BadReply(f"a heartbeat's reply has no lease_expires_at: {exc}") from None
 
+    async def alert(self, message: str, ride_id: str | None = None) -> None:
+        """Tell the operators something this robot cannot solve alone."""
+        body: dict[str, Any] = {"message": message, "ride_id": ride_id}
+        await self._query(keys.alert_key(self.site, self.robot_id), body)
+
     # ------------------------------------------------------------------ publications
 
     def rides(self, size: int = 256) -> Feed[RideInfo]:

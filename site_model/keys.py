@@ -9,6 +9,7 @@ Robot API, prefix ``fleet/<site>/v1``::
     P/rides/<ride_id>                   query: read a ride (with its history)
     P/rides/<ride_id>/<action>          query: progress | observations | cancel
     P/robots/<robot_id>/heartbeat       query: renew the robot's lease
+    P/robots/<robot_id>/alerts          query: an alert for the operators
     P/robots/<robot_id>/rides/<ride_id> publication: the ride at every change
     P/elevators/<elevator_id>           publication: the car at every change
 
@@ -25,6 +26,7 @@ __all__ = [
     "RIDE_ACTIONS",
     "ApiKey",
     "Route",
+    "alert_key",
     "api_prefix",
     "elevator_key",
     "heartbeat_key",
@@ -39,7 +41,7 @@ __all__ = [
 API_VERSION: Final = "v1"
 RideAction = Literal["progress", "observations", "cancel"]
 RIDE_ACTIONS: Final[tuple[RideAction, ...]] = ("progress", "observations", "cancel")
-Route = Literal["request", "ride", "progress", "observations", "cancel", "heartbeat"]
+Route = Literal["request", "ride", "progress", "observations", "cancel", "heartbeat", "alert"]
 
 
 def truth_key(site: str, elevator_id: str) -> str:
@@ -67,6 +69,10 @@ def ride_action_key(site: str, ride_id: str, action: RideAction) -> str:
 
 def heartbeat_key(site: str, robot_id: str) -> str:
     return f"{api_prefix(site)}/robots/{robot_id}/heartbeat"
+
+
+def alert_key(site: str, robot_id: str) -> str:
+    return f"{api_prefix(site)}/robots/{robot_id}/alerts"
 
 
 def robot_rides_key(site: str, robot_id: str, ride_id: str = "*") -> str:
@@ -103,4 +109,6 @@ def parse_api_key(site: str, key: str) -> ApiKey | None:
             return ApiKey(action, ride_id)
         case ["robots", robot_id, "heartbeat"]:
             return ApiKey("heartbeat", robot_id)
+        case ["robots", robot_id, "alerts"]:
+            return ApiKey("alert", robot_id)
     return None

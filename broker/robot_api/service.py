@@ -23,12 +23,13 @@ from broker.auth.exceptions import InvalidToken
 from broker.auth.service import OperatorRole, Principal, admit_robot_or_operator
 from broker.engine import Engine
 from broker.errors import PayloadTooLarge, UnknownKey, error_of, invalid_request
+from broker.events import EventBus
 from broker.rides import actions
 from broker.rides.schemas import CancelIn, ObservationIn, ProgressIn, RideCreate, RideOut
 from broker.rides.service import to_datetime
 from broker.robot_api.schemas import Empty, RideReply, RideRequested
-from broker.robots.schemas import HeartbeatOut
-from broker.robots.service import heartbeat
+from broker.robots.schemas import AlertIn, HeartbeatOut
+from broker.robots.service import heartbeat, raise_alert
 from site_model.keys import ApiKey, Route, parse_api_key
 
 __all__ = ["Answer", "RobotApi"]
@@ -45,6 +46,7 @@ ROLES: dict[Route, OperatorRole] = {
     "observations": "viewer",
     "cancel": "viewer",
     "heartbeat": "admin",
+    "alert": "admin",
 }
 BODIES: dict[Route, type[BaseModel]] = {
     "request": RideCreate,
@@ -53,6 +55,7 @@ BODIES: dict[Route, type[BaseModel]] = {
     "observations": ObservationIn,
     "cancel": CancelIn,
     "heartbeat": Empty,
+    "alert": AlertIn,
 }
 _RIDE_ID = TypeAdapter(Annotated[str, Field(pattern=ID_PATTERN)])
 _ROBOT_ID = TypeAdapter(Annotated[str, Field(pattern=ROBOT_PATTERN)])
@@ -64,13 +67,14 @@ class RobotApi:
         *,
         site_name: str,
         engine: Engine,
+        bus: EventBus,
         authenticator: Authenticator,
         readers: async_sessionmaker[AsyncSession],
         writer: async_sessionmaker[AsyncSession],
         max_payload_bytes: int,
     ) -> None:
         self.site_name = site_name
-        self._engine, self._authenticator = engine, authenticator
+        self._engine, self._bus, self._authenticator = engine, bus, authenticator
         self._readers, self._writer = readers, writer
         self._max_payload = max_payload_bytes
 
@@ -127,6 +131,10 @@ class RobotApi:
                 ride = await actions.observe(engine, principal, key_id, body)
             case "cancel":
                 ride = await actions.cancel(engine, principal, key_id, body)
+            case "alert":
+                async with self._writer() as session:
+                    alert = await raise_alert(self._bus, session, principal, key_id, body)
+                return _json(alert)
             case "heartbeat":
                 async with self._writer() as session:
                     lease, active = await heartbeat(engine, session, principal, key_id)
@@ -143,7 +151,8 @@ def _key_id(route: ApiKey) -> str:
     """The ride's or the robot's id in the key, validated as REST validates its path."""
     if route.id is None:
         return ""
-    adapter, name = (_ROBOT_ID, "robot_id") if route.route == "heartbeat" else (_RIDE_ID, "ride_id")
+    by_robot = route.route in ("heartbeat", "alert")
+    adapter, name = (_ROBOT_ID, "robot_id") if by_robot else (_RIDE_ID, "ride_id")
     try:
         return adapter.validate_python(route.id)
     except ValidationError as exc:

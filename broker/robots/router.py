@@ -19,13 +19,21 @@ from broker.auth.dependencies import (
 from broker.auth.service import Principal, authorize_robot, create_robot_credential
 from broker.engine import Engine
 from broker.errors import ERROR_RESPONSES, Conflict
+from broker.events import EventBus
 from broker.rides.schemas import RideOut
 from broker.rides.service import to_datetime
 from broker.robots import service as robots
 from broker.robots.models import RobotRow
-from broker.robots.schemas import HeartbeatOut, RobotCreate, RobotCreated, RobotOut
+from broker.robots.schemas import (
+    AlertIn,
+    AlertOut,
+    HeartbeatOut,
+    RobotCreate,
+    RobotCreated,
+    RobotOut,
+)
 from broker.robots.service import registered_robot
-from broker.state import get_engine
+from broker.state import get_bus, get_engine
 
 router = APIRouter(prefix="/robots", tags=["robots"], responses=ERROR_RESPONSES)
 
@@ -106,3 +114,15 @@ async def heartbeat(
         lease_expires_at=to_datetime(lease),
         active_ride=RideOut.of(active) if active else None,
     )
+
+
+@router.post("/{robot_id}/alerts", status_code=status.HTTP_201_CREATED, response_model=AlertOut)
+async def raise_alert(
+    robot_id: RobotIdPath,
+    body: AlertIn,
+    session: Session,
+    bus: Annotated[EventBus, Depends(get_bus)],
+    principal: Annotated[Principal, Depends(require_robot_or_operator("admin"))],
+) -> AlertOut:
+    """A robot's alert for the operators: in the audit log and on the event stream."""
+    return await robots.raise_alert(bus, session, principal, robot_id, body)

@@ -6,7 +6,7 @@ from datetime import datetime
 
 from pydantic import BaseModel, ConfigDict, Field
 
-from broker.api_types import DisplayName, RobotId, StrictFloat
+from broker.api_types import ID_PATTERN, DisplayName, Reason, RobotId, StrictFloat
 from broker.rides.schemas import RideOut
 
 
@@ -37,3 +37,19 @@ class HeartbeatOut(BaseModel):
     robot_id: str
     lease_expires_at: datetime
     active_ride: RideOut | None
+
+
+class AlertIn(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    message: Reason = Field(min_length=1, description="what the robot cannot solve alone")
+    ride_id: str | None = Field(
+        default=None, pattern=ID_PATTERN, description="the ride it is about, if any"
+    )
+
+
+class AlertOut(BaseModel):
+    robot_id: str
+    message: str
+    ride_id: str | None
+    at: datetime

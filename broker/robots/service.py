@@ -7,14 +7,17 @@ from typing import TYPE_CHECKING
 
 from sqlalchemy.ext.asyncio import AsyncSession
 
+from broker.audit.service import record
 from broker.auth.service import Principal, authorize_robot
 from broker.core.ride import Ride
 from broker.db import utcnow
 from broker.errors import NotFound
 from broker.robots.models import RobotRow
+from broker.robots.schemas import AlertIn, AlertOut
 
 if TYPE_CHECKING:
     from broker.engine import Engine
+    from broker.events import EventBus
 
 HEARTBEAT_WRITE_EVERY = timedelta(seconds=30)  # the lease is in memory; the row is bookkeeping
 
@@ -43,3 +46,22 @@ async def heartbeat(
     lease = await engine.heartbeat(robot_id=robot_id)
     _, active = engine.robot(robot_id)
     return lease, active
+
+
+async def raise_alert(
+    bus: EventBus, session: AsyncSession, principal: Principal, robot_id: str, body: AlertIn
+) -> AlertOut:
+    """A robot's alert for the operators (a wait past its bound, a stranded ride): kept in the
+    audit log and published on the event stream (``event: alert``, operators only)."""
+    authorize_robot(principal, robot_id=robot_id, operator_role="admin")
+    await registered_robot(session, robot_id)
+    alert = AlertOut(robot_id=robot_id, message=body.message, ride_id=body.ride_id, at=utcnow())
+    detail = {"message": body.message, "ride_id": body.ride_id}
+    actor = f"{principal.kind}:{principal.subject}"
+    await record(
+        session, actor=actor, action="robot.alert", target=f"robot:{robot_id}", detail=detail
+    )
+    await session.commit()
+    await session.close()
+    bus.publish("alert", alert)
+    return alert

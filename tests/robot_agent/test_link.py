@@ -14,10 +14,13 @@ from pathlib import Path
 
 import pytest
 import yaml
+from sqlalchemy import select
 
-from robot_agent.link import BrokerLink, BrokerUnreachable, RideInfo
+from broker.audit.models import AuditRow
+from broker.db import create_engine, create_sessionmaker
+from robot_agent.link import BrokerError, BrokerLink, BrokerUnreachable, RideInfo
 from robot_agent.procedure import Instruction, ObservationKind, Progress
-from site_model import load_site
+from site_model import keys, load_site
 from tests.broker.harness import (
     emulated_site,
     free_port,
@@ -191,3 +194,33 @@ async def test_serve_emulate_publishes_the_cars_truth_on_the_brokers_session(
 
 async def _true(value: bool) -> bool:
     return value
+
+
+async def test_an_alert_reaches_the_operators_and_the_audit_log(broker) -> None:
+    link = await open_link(broker, "amr-7")
+    other = await open_link(broker, "amr-8")
+    bus = broker.app.state.bus
+    first = bus.last_id
+    try:
+        await link.alert("no exit after 600 s in the car", ride_id="r-42")
+        with pytest.raises(BrokerError) as refused:  # a robot alerts for itself only
+            await other._query(keys.alert_key(SITE.name, "amr-7"), {"message": "not me"})
+        assert refused.value.code == "forbidden"
+        with pytest.raises(BrokerError) as empty:
+            await link.alert("")
+        assert empty.value.code == "invalid_request"
+    finally:
+        await link.aclose()
+        await other.aclose()
+    alerts = [e.data for e in bus.since(first) if e.kind == "alert"]
+    assert [(a.robot_id, a.message, a.ride_id) for a in alerts] == [
+        ("amr-7", "no exit after 600 s in the car", "r-42")
+    ]
+    db = create_engine(broker.database_url)
+    try:
+        async with create_sessionmaker(db)() as session:
+            query = select(AuditRow.actor, AuditRow.target).where(AuditRow.action == "robot.alert")
+            logged = [tuple(row) for row in (await session.execute(query)).all()]
+    finally:
+        await db.dispose()
+    assert logged == [("robot:amr-7", "robot:amr-7")]
