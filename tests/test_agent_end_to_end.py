@@ -219,13 +219,17 @@ async def test_a_car_that_never_comes_is_given_up_after_its_bound(
     async with world(empty_database_url, building) as w:
         engine = w.broker.app.state.engine
         await engine.set_mode(elevator_id="E1", mode=Mode.operator_hold, reason="held", actor="t")
+        first = w.broker.app.state.bus.last_id
         fleet = await w.fleet(("amr-1", ride("0", "2")), bounds=Bounds(car_wait_s=30))
         report = await fleet.run(900)
         agent = fleet.robots[0].agent
         outcomes = [o for leg in fleet.robots[0].runner.results for o in leg.rides]
         rides = [await engine.ride(o.ride_id) for o in outcomes]
+        bus = w.broker.app.state.bus
+        to_operators = [e.data.message for e in bus.since(first) if e.kind == "alert"]
     assert report.completed == 0 and report.missions_done == 0 and report.stuck == 0
     assert len(outcomes) == 3, "asked three times, each given up"
     assert all(o.reason == "no car in 30 s" for o in outcomes), outcomes
     assert all(r is not None and r.state.value == "cancelled" for r in rides)
     assert any("mission stopped" in a for a in agent.alerts)
+    assert to_operators == agent.alerts, "every alert reached the broker's event stream"
