@@ -145,7 +145,7 @@ def _experiment(args: argparse.Namespace) -> int:
     _logging()
     site = _site(args)  # the paper's building: robots can take E1 only
     # people calling the car at about the rate that stopped it on the way in 2 of 15 rides
-    people = 1.5 if args.people_rate is None else args.people_rate
+    people = 0.6 if args.people_rate is None else args.people_rate
     robots = [("apr-02", table6_missions(site))]
     report = asyncio.run(_run(args, site, robots, people, None, False))
     print(report.line(seed=args.seed), file=sys.stderr)
