@@ -10,7 +10,7 @@ one by one: an at-hall `request` of a new robot, then a `tick` (what the clock s
 - `planned`: W at-hall rides already in E1's plan (what `bench/api_load.py`'s `assign@W` does
   with the default config: the shared policy can always append a ride at the plan's end, so
   nobody stays queued and the plan grows to 2W stops). The plan is built directly (one ride
-  after another, each promised its completion), not by W insertions.
+  after another, none delayed by another yet), not by W insertions.
 
 Insertion searches are counted by wrapping `assignment.insert_ride`.
 
@@ -37,7 +37,7 @@ from broker.core import assignment, planner
 from broker.core.config import DispatchConfig
 from broker.core.dispatcher import Dispatcher
 from broker.core.inputs import DoorState, Health
-from broker.core.planner import Stop, completion_times
+from broker.core.planner import Stop
 from broker.core.ride import RideState
 from site_model import load_site
 
@@ -79,9 +79,6 @@ def setup(scenario: str, waiting: int) -> Dispatcher:
         ride = f"planned-{i}"
         d.rides[ride] = replace(first, id=ride, robot_id=ride, state=RideState.assigned)
         car.plan = [*car.plan, Stop("0", (ride,)), Stop("2", (), (ride,))]
-    start = car.floor.value or car.spec.floors[0]
-    done = completion_times(car.profile, start, car.plan)
-    car.promised = {r: 1.0 + t for r, t in done.items()}
     return d
 
 

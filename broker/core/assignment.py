@@ -6,10 +6,11 @@ both its floors; the car whose plan grows least with it (`planner.insert_ride`) 
 
 Every input calls `assign`, so its work must not grow with the queue when nothing changed.
 `AssignMemo` remembers the insertions that failed: a car's *version* changes whenever anything
-its insertions depend on changes (its plan, phase, start floor, riders aboard, promises,
-profile), and a failed (ride, car) pair is not searched again until that car's version moved
-on. This is exact: with the same car state a search fails again, and later too (time only
-takes slack from promises), so only the searches that would fail anyway are skipped. A ride
+its insertions depend on changes (its plan, phase, start floor, riders aboard, the delays
+charged to its rides, profile), and a failed (ride, car) pair is not searched again until that
+car's version moved on. This is exact: a search depends on the car's state only, not on the
+time, so with the same car state it fails again and only the searches that would fail anyway
+are skipped. A ride
 that failed on every car it may take is skipped in O(1) until some car changes. Of the rides
 still worth a search, at most `DispatchConfig.assign_tries` are searched per input, in rank
 order (the first always): the rest wait for the next input (the clock ticks every 0.2 s). A
@@ -69,7 +70,7 @@ class AssignMemo:
         self.ruled_out.pop(ride_id, None)
 
     def reset(self) -> None:
-        """Time went back: a failure may not hold any more."""
+        """Time went back (a clock reset, a restore): start afresh."""
         self.failed.clear()
         self.ruled_out.clear()
         self.generation += 1
@@ -96,7 +97,7 @@ def context(t: Turn, car: Car, aboard: dict[str, float]) -> Context:
     in_plan = {rid: t.rides[rid].footprint_m2 for rid in car.ride_ids() if rid in t.rides}
     start = start_floor(car)
     locked = 1 if car.phase is not Phase.idle else 0
-    key = (tuple(car.plan), start, locked, aboard, in_plan, dict(car.promised), car.profile)
+    key = (tuple(car.plan), start, locked, aboard, in_plan, dict(car.delayed), car.profile)
     return Context(start, locked, aboard, in_plan, t.fleet.memo.version(car.id, key))
 
 
@@ -199,8 +200,8 @@ def hand_over(t: Turn) -> None:
 
 
 def give(t: Turn, car: Car, ride: Ride, found: Insertion) -> None:
+    car.charge(found.delays)
     car.plan = found.plan
-    car.promised[ride.id] = t.now + found.completion_s
     t.event(
         ride,
         RideEvent.assign,
@@ -230,7 +231,7 @@ def _insert(t: Turn, car: Car, ride: Ride, ctx: Context) -> Insertion | None:
         origin=ride.origin,
         destination=ride.destination,
         policy=t.config.policy,
-        promised={rid: at - t.now for rid, at in car.promised.items()},
+        delayed=car.delayed,
         max_delay_s=t.config.max_delay_s,
         locked=ctx.locked,
     )

@@ -81,7 +81,8 @@ class Car:
     phase: Phase = Phase.idle
     plan: list[Stop] = field(default_factory=list)
     asked: set[str] = field(default_factory=set)  # floors the broker pressed, not yet served
-    promised: dict[str, float] = field(default_factory=dict)  # ride -> completion promised (abs)
+    # ride -> seconds the rides planned after it delayed it by, in all (at most `max_delay_s`)
+    delayed: dict[str, float] = field(default_factory=dict)
     door_held: bool = False
     pressed_at: float = 0.0  # when the broker last pressed the next stop's floor
     unverified_stop: bool = False  # stopped at a floor it could not verify: probe on close
@@ -123,6 +124,12 @@ class Car:
 
     def serves(self, *floors: str) -> bool:
         return all(f in self.spec.floors for f in floors)
+
+    def charge(self, delays: Mapping[str, float]) -> None:
+        """Count the delays a change of plan made for another ride adds to the planned rides."""
+        for ride_id, seconds in delays.items():
+            if seconds > 0.0:
+                self.delayed[ride_id] = self.delayed.get(ride_id, 0.0) + seconds
 
     def ride_ids(self) -> list[str]:
         seen: dict[str, None] = {}

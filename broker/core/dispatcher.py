@@ -11,7 +11,9 @@ How a ride goes (paper Tables 2 and 3, with a broker in the middle):
 2. The ride joins a car's stop plan (`planner.insert_ride`); when the car's next stop is its
    origin, the origin floor is pressed (`call_car`).
 3. The waiting robot sees the door open: that sighting proves the car is at the origin. The door
-   is held and the robot told to enter (`board`).
+   is held and the robot told to enter (`board`). A robot whose pick-up comes later in the plan
+   may see its car stop on the way (for people): it boards then if that is sooner for the plan
+   (`stops.stop_on_the_way`).
 4. The robot reports `entered`: its hold is released, and once everybody at the stop is done the
    next stop is pressed and the door released (`depart`).
 5. Robots inside report the door closing and opening again; the floor estimator decides. Only a
@@ -209,13 +211,14 @@ class Dispatcher:
         ride = self._owned(ride_id, robot_id)
         self.leases[robot_id] = now + self.config.lease_ttl_s
         car = self.cars.get(ride.elevator_id or "")
-        if car is None or ride.state in (RideState.queued, RideState.assigned):
+        if car is None or ride.state is RideState.queued:
             return t.out
         opened = observation in (Observation.door_opening, Observation.door_open)
-        if ride.state is RideState.car_called and opened:
+        if ride.state in (RideState.assigned, RideState.car_called) and opened:
             # a robot in the hall of its origin sees this car's door open: the car is there
             car.estimator.observe(Sighting(ride.origin))
-            stops.at_floor(t, car, ride.origin)
+            if not stops.stop_on_the_way(t, car, ride.origin):
+                stops.at_floor(t, car, ride.origin)
         elif ride.state is RideState.riding:
             if observation is Observation.door_closed:
                 stops.door_closed(t, car)

@@ -115,7 +115,7 @@ class Turn:
         """Take a ride out of its car's plan, holds and promises."""
         bound_for = car.plan[0].floor if car.plan else None
         car.plan = remove_ride(car.plan, ride_id, keep_first=car.phase is Phase.at_stop)
-        car.promised.pop(ride_id, None)
+        car.delayed.pop(ride_id, None)
         car.holds.release(ride_id)
         self.car_changed(car)
         if car.phase is Phase.at_stop:

@@ -6,8 +6,9 @@ and floor area) at every point. `insert_ride` places a new ride's pick-up and dr
 plan's cost grows least:
 
 - `shared`: anywhere the ride fits, so rides going the same way share the car, as long as no
-  ride already in the plan is delayed by more than `max_delay_s` past the time it was promised
-  (this bound is what keeps a ride from starving behind later arrivals);
+  ride already in the plan is delayed by later rides by more than `max_delay_s` in all (this
+  bound is what keeps a ride from starving behind later arrivals; the delays the people's
+  stops cause are not the later rides' doing and do not count against it);
 - `fcfs_exclusive`: the baseline (Open-RMF's lift supervisor): one ride at a time, appended after
   everything already planned.
 """
@@ -121,6 +122,7 @@ class Insertion:
     plan: list[Stop]
     completion_s: float  # seconds from now until the new ride is dropped off
     cost_s: float  # completion of the new ride plus the delay it adds to the others
+    delays: Mapping[str, float] = field(default_factory=dict)  # ride -> seconds it adds to it
 
 
 def insert_ride(
@@ -134,15 +136,15 @@ def insert_ride(
     origin: str,
     destination: str,
     policy: Policy,
-    promised: Mapping[str, float],
+    delayed: Mapping[str, float],
     max_delay_s: float,
     locked: int = 0,
 ) -> Insertion | None:
     """The cheapest feasible way to add a ride to a plan, or None if it cannot be added.
 
-    `promised` maps the rides already planned to the completion time (seconds from now) they
-    were given; `locked` is how many leading stops may not be preceded by a new stop (the one
-    the car is bound for or standing at), though a ride may still join them.
+    `delayed` maps the rides already planned to the seconds later rides have delayed them by
+    so far (`within_bound`); `locked` is how many leading stops may not be preceded by a new
+    stop (the one the car is bound for or standing at), though a ride may still join them.
     """
     plan = list(plan)
     before = completion_times(profile, start_floor, plan)
@@ -172,14 +174,12 @@ def insert_ride(
         if not feasible(profile, candidate, aboard, all_footprints):
             continue
         after = completion_times(profile, start_floor, candidate)
-        if policy != Policy.fcfs_exclusive and any(
-            after[r] > promised.get(r, before.get(r, after[r])) + max_delay_s for r in before
-        ):
+        added = added_delays(before, after)
+        if policy != Policy.fcfs_exclusive and not within_bound(added, delayed, max_delay_s):
             continue
-        added = sum(max(0.0, after[r] - before[r]) for r in before)
-        cost = after[ride_id] + added  # the sum of all completion times grows by this
+        cost = after[ride_id] + sum(added.values())  # the sum of all completion times grows
         if best is None or cost < best.cost_s:
-            best = Insertion(candidate, after[ride_id], cost)
+            best = Insertion(candidate, after[ride_id], cost, added)
     return best
 
 
@@ -196,3 +196,59 @@ def remove_ride(plan: Sequence[Stop], ride_id: str, *, keep_first: bool = False)
         if stop.pickups or stop.dropoffs or (keep_first and i == 0):
             out.append(stop)
     return out
+
+
+def added_delays(before: Mapping[str, float], after: Mapping[str, float]) -> dict[str, float]:
+    """Seconds by which each ride of `before` finishes later in `after` (0 if not later)."""
+    return {r: max(0.0, after[r] - at) for r, at in before.items() if r in after}
+
+
+def within_bound(
+    added: Mapping[str, float], delayed: Mapping[str, float], max_delay_s: float
+) -> bool:
+    """No ride a change delays (`added`) is delayed by more than `max_delay_s` in all by the
+    changes made for other rides (`delayed`, what earlier changes added)."""
+    return all(delayed.get(r, 0.0) + d <= max_delay_s for r, d in added.items() if d > 0.0)
+
+
+def stop_here(
+    profile: CarProfile,
+    *,
+    floor: str,
+    plan: Sequence[Stop],
+    aboard: Load,
+    footprints: Mapping[str, float],
+    pickups: Sequence[str],
+    dropoffs: Sequence[str],
+    delayed: Mapping[str, float],
+    max_delay_s: float,
+) -> tuple[list[Stop], dict[str, float]] | None:
+    """The plan with a stop made now at `floor`, where the car stands though its plan goes
+    elsewhere first: `pickups` board and `dropoffs` leave there instead of at their later stop
+    on that floor; with the delay it adds to each ride. None unless the load fits, the plan's
+    rides finish sooner in all (the sum of their completion times) and none is delayed past
+    its bound (`within_bound`)."""
+    moved = set(pickups) | set(dropoffs)
+    rest: list[Stop] = []
+    for stop in plan:
+        if stop.floor == floor:
+            stop = replace(
+                stop,
+                pickups=tuple(r for r in stop.pickups if r not in moved),
+                dropoffs=tuple(r for r in stop.dropoffs if r not in moved),
+            )
+        if not (stop.pickups or stop.dropoffs):
+            continue
+        if rest and rest[-1].floor == stop.floor:  # never two stops in a row on one floor
+            last = rest[-1]
+            stop = Stop(stop.floor, last.pickups + stop.pickups, last.dropoffs + stop.dropoffs)
+            rest.pop()
+        rest.append(stop)
+    new = [Stop(floor, tuple(pickups), tuple(dropoffs)), *rest]
+    if not moved or not feasible(profile, new, aboard, footprints):
+        return None
+    before = completion_times(profile, floor, plan)
+    after = completion_times(profile, floor, new)
+    added = added_delays(before, after)
+    sooner = sum(after.values()) < sum(before.values())
+    return (new, added) if sooner and within_bound(added, delayed, max_delay_s) else None

@@ -6,6 +6,9 @@ the hall saw the door open, or the estimator is sure at the target), the door is
 robots board or leave (`hold`, `board_pickups`), and the stop ends once everybody is done
 (`finish_stop_if_done`): the next stop is pressed and the door released. A stop the estimator
 cannot verify keeps the riders in the car (`door_opened`) and is probed when the door closes.
+A car verified at a floor its plan comes back to later (people called it there) makes its stop
+there now when that finishes the plan sooner (`stop_on_the_way`, `shared` only): the robots
+waiting there board, those riding there leave.
 """
 
 from __future__ import annotations
@@ -14,10 +17,11 @@ from dataclasses import replace
 from typing import TYPE_CHECKING
 
 from broker.core.car import Car, Phase
+from broker.core.config import Policy
 from broker.core.effects import HoldDoor, PressFloor, ReleaseDoor
 from broker.core.floors import arrived
 from broker.core.inputs import DoorState
-from broker.core.planner import Stop, fits
+from broker.core.planner import Load, Stop, fits, stop_here
 from broker.core.ride import Ride, RideEvent, RideState
 
 if TYPE_CHECKING:
@@ -80,6 +84,13 @@ def door_opened(t: Turn, car: Car) -> None:
     target = car.plan[0].floor if car.plan else None
     if target is not None and arrived(estimate, target, threshold=t.config.arrival_confidence):
         at_floor(t, car, target)
+        return
+    here = estimate.value
+    if (
+        here is not None
+        and arrived(estimate, here, threshold=t.config.arrival_confidence)
+        and stop_on_the_way(t, car, here)
+    ):
         return
     car.unverified_stop = True
     car.trip_closed_at, car.trip_from = None, None  # a trip whose end is unknown teaches nothing
@@ -237,3 +248,31 @@ def merge(plan: list[Stop], stop: Stop, *, front: bool = False) -> list[Stop]:
             )
             return plan
     return [stop, *plan] if front else [*plan, stop]
+
+
+def stop_on_the_way(t: Turn, car: Car, floor: str) -> bool:
+    """The car is verified at `floor` with its door opening, though its plan goes elsewhere
+    first (people called it there): the robots waiting there for it board now and those riding
+    there leave, when that finishes the plan sooner (`planner.stop_here`). Returns whether the
+    stop was made. `shared` only: one ride at a time is all `fcfs_exclusive` allows."""
+    if t.config.policy != Policy.shared:
+        return False
+    if car.phase is Phase.at_stop or not car.plan or car.plan[0].floor == floor or not car.usable:
+        return False
+    waiting = (RideState.assigned, RideState.car_called)
+    here = [s for s in car.plan if s.floor == floor]
+    pickups = [r for s in here for r in s.pickups if t.state(r) in waiting]
+    dropoffs = [r for s in here for r in s.dropoffs if t.state(r) is RideState.riding]
+    aboard = {r.id: r.footprint_m2 for r in t.riders(car, states=(RideState.riding, *LEAVING))}
+    footprints = {r: t.rides[r].footprint_m2 for r in car.ride_ids() if r in t.rides}
+    found = stop_here(
+        car.profile, floor=floor, plan=car.plan, aboard=Load(aboard), footprints=footprints,
+        pickups=pickups, dropoffs=dropoffs, delayed=car.delayed,
+        max_delay_s=t.config.max_delay_s,
+    )  # fmt: skip
+    if found is None:
+        return False
+    car.plan, delays = found
+    car.charge(delays)
+    at_floor(t, car, floor)  # the stop begins: robots board and leave
+    return True

@@ -11,25 +11,25 @@ WAITING = 1000
 TRIES = 16  # DispatchConfig.assign_tries
 
 
-def ask(d, robot: str, *, now: float, footprint: float = 0.3, priority: int = 0):
+def ask(d, robot: str, *, now: float, footprint: float = 0.3, priority: int = 0, trip=("0", "3")):
     ride, _ = d.request(
-        robot_id=robot, client_request_id="c", origin="0", destination="3",
+        robot_id=robot, client_request_id="c", origin=trip[0], destination=trip[1],
         footprint_m2=footprint, priority=priority, at_hall=True, now=now,
     )  # fmt: skip
     return ride
 
 
 def stuck_car_with_queue():
-    """One car called for a ride that is now later than its promise allows (the car never
-    came): no plan can take another ride without breaking that bound, so every new ride
-    fails its search and waits at the hall."""
+    """One car called for a ride from 0 to 3, with a bound (`max_delay_s`) of 5 s: every ride
+    from 3 down boards at the stop where that ride leaves (a car never makes two stops in a
+    row on one floor), which delays it by a robot's drive (8 s) at least: every such search
+    fails and the rides wait at the hall."""
     d = make_dispatcher(make_site(cars=1, robots=2), max_delay_s=5.0, lease_ttl_s=1e4)
     late = ask(d, "late", now=1.0)
     assert d.rides[late.id].state is RideState.car_called
-    promised = d.cars["C0"].promised[late.id]
-    now = promised + 10.0  # past promise + max_delay_s
+    now = 60.0
     for i in range(WAITING):
-        ask(d, f"w{i:04}", now=now)
+        ask(d, f"w{i:04}", now=now, trip=("3", "0"))
     queued = [r for r in d.rides.values() if r.state is RideState.queued]
     assert len(queued) == WAITING
     return d, late, now
@@ -41,7 +41,7 @@ def test_nothing_changed_costs_no_search_whatever_the_queue():
     for k in range(5):
         d.tick(now=now + 0.2 * (k + 1))
     assert d.insertion_searches == before  # every waiting ride failed on this car as it is
-    ask(d, "one-more", now=now + 2.0)
+    ask(d, "one-more", now=now + 2.0, trip=("3", "0"))
     assert d.insertion_searches == before + 1  # only the new ride is searched
     assert d.rides[next(reversed(d.rides))].state is RideState.queued
 

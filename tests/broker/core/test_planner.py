@@ -1,5 +1,6 @@
 from __future__ import annotations
 
+import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
@@ -37,7 +38,7 @@ def insert(
     policy="shared",
     footprints=None,
     aboard=None,
-    promised=None,
+    delayed=None,
     p=None,
     start="0",
 ):
@@ -52,7 +53,7 @@ def insert(
         origin=origin,
         destination=destination,
         policy=policy,
-        promised=promised or {},
+        delayed=delayed or {},
         max_delay_s=90.0,
     )
 
@@ -106,13 +107,18 @@ def test_fcfs_exclusive_serves_one_ride_at_a_time() -> None:
     ]
 
 
-def test_a_planned_ride_is_never_delayed_past_its_promise_plus_the_bound() -> None:
+def test_later_rides_delay_a_planned_ride_by_the_bound_at_most_in_all() -> None:
     first = insert([], "a", "1", "2")
-    promised = completion_times(profile(), "0", first.plan)
-    # a ride the other way round would delay a: allowed only within 90 s
-    second = insert(first.plan, "b", "5", "0", footprints={"a": 0.5}, promised=promised)
-    after = completion_times(profile(), "0", second.plan)
-    assert after["a"] <= promised["a"] + 90.0
+    before = completion_times(profile(), "0", first.plan)
+    # b joining a's stops would delay a (8 s of b driving in, 8 s out)
+    fresh = insert(first.plan, "b", "1", "2", footprints={"a": 0.5})
+    assert fresh.plan == [Stop("1", ("a", "b")), Stop("2", (), ("a", "b"))]
+    assert fresh.delays["a"] == pytest.approx(16.0)
+    assert completion_times(profile(), "0", fresh.plan)["a"] == pytest.approx(before["a"] + 16.0)
+    # a was delayed by 80 s already: 16 s more breaks the bound, b goes after a instead
+    spent = insert(first.plan, "b", "1", "2", footprints={"a": 0.5}, delayed={"a": 80.0})
+    assert spent.plan[:2] == first.plan
+    assert spent.delays.get("a", 0.0) == 0.0
 
 
 def test_remove_ride_drops_empty_stops_but_can_keep_the_current_one() -> None:
