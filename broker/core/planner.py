@@ -225,9 +225,10 @@ def stop_here(
 ) -> tuple[list[Stop], dict[str, float]] | None:
     """The plan with a stop made now at `floor`, where the car stands though its plan goes
     elsewhere first: `pickups` board and `dropoffs` leave there instead of at their later stop
-    on that floor; with the delay it adds to each ride. None unless the load fits, the plan's
-    rides finish sooner in all (the sum of their completion times) and none is delayed past
-    its bound (`within_bound`)."""
+    on that floor; with the delay it adds to each ride (the door is open already: the robots'
+    drives are the stop's cost). None unless the load fits, the plan's rides finish sooner in
+    all (the sum of their completion times) and none is delayed past its bound
+    (`within_bound`)."""
     moved = set(pickups) | set(dropoffs)
     rest: list[Stop] = []
     for stop in plan:
@@ -248,7 +249,10 @@ def stop_here(
     if not moved or not feasible(profile, new, aboard, footprints):
         return None
     before = completion_times(profile, floor, plan)
-    after = completion_times(profile, floor, new)
+    # the door is open there already: the stop costs the robots' drives, not a door cycle
+    after = {
+        r: at - profile.door_cycle_s for r, at in completion_times(profile, floor, new).items()
+    }
     added = added_delays(before, after)
     sooner = sum(after.values()) < sum(before.values())
     return (new, added) if sooner and within_bound(added, delayed, max_delay_s) else None
