@@ -12,6 +12,7 @@ from broker.core.planner import (
     feasible,
     insert_ride,
     remove_ride,
+    stop_here,
 )
 
 ELEVATIONS = {str(i): 3.5 * i for i in range(6)}
@@ -125,6 +126,43 @@ def test_remove_ride_drops_empty_stops_but_can_keep_the_current_one() -> None:
     plan = [Stop("1", ("a",)), Stop("4", (), ("a",))]
     assert remove_ride(plan, "a") == []
     assert remove_ride(plan, "a", keep_first=True) == [Stop("1")]
+
+
+def here(plan, floor, *, pickups=(), dropoffs=(), aboard=None, delayed=None, p=None):
+    rides = {r for s in plan for r in (*s.pickups, *s.dropoffs)}
+    return stop_here(
+        p or profile(), floor=floor, plan=plan, aboard=Load(aboard or {}),
+        footprints={r: 0.5 for r in rides}, pickups=pickups, dropoffs=dropoffs,
+        delayed=delayed or {}, max_delay_s=90.0,
+    )  # fmt: skip
+
+
+def test_a_stop_on_the_way_boards_there_now_and_keeps_the_rest_in_order() -> None:
+    plan = [Stop("5", (), ("a",)), Stop("3", ("b",)), Stop("5", (), ("b",))]
+    found = here(plan, "3", pickups=("b",), aboard={"a": 0.5})
+    assert found is not None
+    new, delays = found
+    assert new == [Stop("3", ("b",)), Stop("5", (), ("a", "b"))]  # the two stops at 5 merged
+    # b driving in at 3 (the door is open already: no door cycle) and out at 5 with a
+    assert delays == {"a": pytest.approx(16.0), "b": 0.0}
+    assert completion_times(profile(), "3", new)["b"] < completion_times(profile(), "3", plan)["b"]
+
+
+def test_no_stop_on_the_way_that_overfills_the_car_or_breaks_the_bound() -> None:
+    plan = [Stop("5", (), ("a",)), Stop("3", ("b",)), Stop("5", (), ("b",))]
+    full = profile(robots=1)
+    assert here(plan, "3", pickups=("b",), aboard={"a": 0.5}, p=full) is None
+    assert here(plan, "3", pickups=("b",), aboard={"a": 0.5}, delayed={"a": 85.0}) is None
+
+
+def test_no_stop_on_the_way_that_finishes_the_plan_later() -> None:
+    """The car passes 4 on its way down to 0 with two robots, and comes back for b: b boarding
+    now saves it the stop at 4 and a start (12.25 s) but costs each rider 8 s: later in all."""
+    plan = [Stop("0", (), ("a", "c")), Stop("4", ("b",)), Stop("5", (), ("b",))]
+    aboard = {"a": 0.5, "c": 0.5}
+    assert here(plan, "4", pickups=("b",), aboard=aboard, p=profile(robots=3)) is None
+    one = [Stop("0", (), ("a",)), Stop("4", ("b",)), Stop("5", (), ("b",))]
+    assert here(one, "4", pickups=("b",), aboard={"a": 0.5}) is not None  # with one rider
 
 
 floors = st.sampled_from(sorted(ELEVATIONS))
