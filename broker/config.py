@@ -75,7 +75,9 @@ class DispatchSettings(_Group):
         default=0.05, ge=0, description="priority points a waiting ride gains per second"
     )
     max_delay_s: float = Field(
-        default=90.0, gt=0, description="most a shared ride may delay a ride already promised"
+        default=90.0,
+        gt=0,
+        description="most the later shared rides may delay a ride already planned, in all",
     )
     queue_timeout_s: float = Field(
         default=600.0, gt=0, description="a ride that finds no car this long fails"

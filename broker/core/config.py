@@ -11,7 +11,7 @@ from broker.core.holds import HoldCaps
 class Policy(StrEnum):
     """How rides are given places in a car's stop plan (see `planner`)."""
 
-    shared = "shared"  # rides going the same way share a car, within `max_delay_s`
+    shared = "shared"  # rides going the same way share a car, each delayed `max_delay_s` at most
     fcfs_exclusive = "fcfs_exclusive"  # Open-RMF's baseline: one ride at a time, in order
 
 
