@@ -10,11 +10,10 @@ its insertions depend on changes (its plan, phase, start floor, riders aboard, t
 charged to its rides, profile), and a failed (ride, car) pair is not searched again until that
 car's version moved on. This is exact: a search depends on the car's state only, not on the
 time, so with the same car state it fails again and only the searches that would fail anyway
-are skipped. A ride
-that failed on every car it may take is skipped in O(1) until some car changes. Of the rides
-still worth a search, at most `DispatchConfig.assign_tries` are searched per input, in rank
-order (the first always): the rest wait for the next input (the clock ticks every 0.2 s). A
-ride larger than the empty car is ruled out without a search and costs no try.
+are skipped. A ride that failed on every car it may take is skipped in O(1) until some car
+changes. Of the rides still worth a search, at most `DispatchConfig.assign_tries` are searched
+per input, in rank order (the first always): the rest wait for the next input (the clock ticks
+every 0.2 s). A ride larger than the empty car is ruled out without a search and costs no try.
 """
 
 from __future__ import annotations

@@ -217,7 +217,7 @@ class Dispatcher:
         if ride.state in (RideState.assigned, RideState.car_called) and opened:
             # a robot in the hall of its origin sees this car's door open: the car is there
             car.estimator.observe(Sighting(ride.origin))
-            if not stops.stop_on_the_way(t, car, ride.origin):
+            if not stops.stop_on_the_way(t, car, ride.origin, sighted=True):
                 stops.at_floor(t, car, ride.origin)
         elif ride.state is RideState.riding:
             if observation is Observation.door_closed:

@@ -89,7 +89,7 @@ def door_opened(t: Turn, car: Car) -> None:
     if (
         here is not None
         and arrived(estimate, here, threshold=t.config.arrival_confidence)
-        and stop_on_the_way(t, car, here)
+        and stop_on_the_way(t, car, here, sighted=False)
     ):
         return
     car.unverified_stop = True
@@ -250,29 +250,48 @@ def merge(plan: list[Stop], stop: Stop, *, front: bool = False) -> list[Stop]:
     return [stop, *plan] if front else [*plan, stop]
 
 
-def stop_on_the_way(t: Turn, car: Car, floor: str) -> bool:
+def stop_on_the_way(t: Turn, car: Car, floor: str, *, sighted: bool) -> bool:
     """The car is verified at `floor` with its door opening, though its plan goes elsewhere
-    first (people called it there): the robots waiting there for it board now and those riding
-    there leave, when that finishes the plan sooner (`planner.stop_here`). Returns whether the
-    stop was made. `shared` only: one ride at a time is all `fcfs_exclusive` allows."""
-    if t.config.policy != Policy.shared:
+    first (people called it there): those riding there leave now and, if a robot in that hall
+    saw the door open (`sighted`: robots are told to enter only then, as at any stop), the
+    robots waiting there board now, when that finishes the plan sooner (`planner.stop_here`).
+    A car already at its stop there takes the robots its plan has for a later stop there the
+    same way. Returns whether it changed the plan. `shared` only: one ride at a time is all
+    `fcfs_exclusive` allows."""
+    if t.config.policy != Policy.shared or not car.plan or not car.usable:
         return False
-    if car.phase is Phase.at_stop or not car.plan or car.plan[0].floor == floor or not car.usable:
+    footprints = {r: t.rides[r].footprint_m2 for r in car.ride_ids() if r in t.rides}
+    aboard = {r.id: r.footprint_m2 for r in t.riders(car, states=(RideState.riding, *LEAVING))}
+    current, later = None, car.plan
+    if car.phase is Phase.at_stop:
+        if not sighted or car.plan[0].floor != floor:
+            return False
+        current, later = car.plan[0], car.plan[1:]  # the load once the current stop is done:
+        aboard = {r: f for r, f in aboard.items() if r not in current.dropoffs}
+        aboard.update((r, footprints[r]) for r in current.pickups if r in footprints)
+    elif car.plan[0].floor == floor:
         return False
     waiting = (RideState.assigned, RideState.car_called)
-    here = [s for s in car.plan if s.floor == floor]
-    pickups = [r for s in here for r in s.pickups if t.state(r) in waiting]
-    dropoffs = [r for s in here for r in s.dropoffs if t.state(r) is RideState.riding]
-    aboard = {r.id: r.footprint_m2 for r in t.riders(car, states=(RideState.riding, *LEAVING))}
-    footprints = {r: t.rides[r].footprint_m2 for r in car.ride_ids() if r in t.rides}
+    here = [s for s in later if s.floor == floor]
+    pickups = [r for s in here for r in s.pickups if sighted and t.state(r) in waiting]
+    riding = current is None  # at its stop already, the riders' stops are left as planned
+    dropoffs = [r for s in here for r in s.dropoffs if riding and t.state(r) is RideState.riding]
     found = stop_here(
-        car.profile, floor=floor, plan=car.plan, aboard=Load(aboard), footprints=footprints,
+        car.profile, floor=floor, plan=later, aboard=Load(aboard), footprints=footprints,
         pickups=pickups, dropoffs=dropoffs, delayed=car.delayed,
         max_delay_s=t.config.max_delay_s,
     )  # fmt: skip
     if found is None:
         return False
-    car.plan, delays = found
+    plan, delays = found
     car.charge(delays)
-    at_floor(t, car, floor)  # the stop begins: robots board and leave
+    if current is None:
+        car.plan = plan
+        at_floor(t, car, floor)  # the stop begins: robots board and leave
+    else:
+        first = plan[0]
+        joined = Stop(floor, current.pickups + first.pickups, current.dropoffs + first.dropoffs)
+        car.plan = [joined, *plan[1:]]
+        board_pickups(t, car)
+        t.car_changed(car)
     return True

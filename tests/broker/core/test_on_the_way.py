@@ -8,6 +8,7 @@ from broker.core.inputs import DoorState, Health, Observation, Progress
 from broker.core.ride import RideEvent, RideState
 
 from .conftest import make_dispatcher, make_site
+from .test_dispatcher import run_world
 
 
 def ask(d, robot: str, origin: str, destination: str, now: float):
@@ -64,9 +65,10 @@ def test_first_come_first_served_keeps_one_ride_at_a_time() -> None:
     assert [s.floor for s in d.queue("C0")] == ["5", "3", "5"]
 
 
-def leaving_after_the_top(max_delay_s: float = 20.0):
+def leaving_after_the_top(max_delay_s: float = 25.0):
     """b rides from 0 to 5; a joins it at 0 for 2. Leaving at 2 before 5 would delay b past
-    its bound (8 s of a driving in, then a stop at 2 with its door cycle), so a leaves after."""
+    its bound (8 s of a driving in, then a stop at 2 with its door cycle and a start: 28 s), so
+    a leaves after."""
     d = make_dispatcher(make_site(cars=1, robots=2), max_delay_s=max_delay_s, lease_ttl_s=1e4)
     b = ask(d, "b", "0", "5", 1.0)
     see(d, b, Observation.door_open, 2.0)
@@ -103,7 +105,7 @@ def test_an_unverified_stop_on_the_way_lets_nobody_out() -> None:
 
 
 def test_no_stop_on_the_way_past_the_bound() -> None:
-    """b was delayed 8 s by a driving in: a leaving at 2 (8 s more, and a start) is past 12 s."""
+    """b was delayed 8 s by a driving in: a driving out at 2, 8 s more, is past 12 s."""
     d, a, b = leaving_after_the_top(max_delay_s=12.0)
     d.adapter_state(
         elevator_id="C0", health=Health.connected, floor="2", door=DoorState.unknown, now=15.0
@@ -112,3 +114,35 @@ def test_no_stop_on_the_way_past_the_bound() -> None:
     assert d.rides[a.id].state is RideState.riding
     assert d.rides[b.id].state is RideState.riding
     assert [s.floor for s in d.queue("C0")] == ["5", "2"]
+
+
+def test_a_robot_waiting_there_boards_on_its_own_sighting_only() -> None:
+    """c waits at 2 for the car, after the top; the car stops at 2 on the way up and lets a out
+    (verified by the car's floor feedback). c is told to enter only once it saw the door open
+    itself, and joins that stop then, once a is out (the car takes 2 robots)."""
+    d, a, b = leaving_after_the_top()
+    c = ask(d, "c", "2", "0", 9.0)
+    assert [s.floor for s in d.queue("C0")] == ["5", "2", "0"]
+    d.adapter_state(
+        elevator_id="C0", health=Health.connected, floor="2", door=DoorState.unknown, now=15.0
+    )
+    see(d, a, Observation.door_opening, 15.1)
+    assert d.rides[a.id].state is RideState.alighting
+    assert d.rides[c.id].state is RideState.assigned  # not on the estimator's word
+    see(d, c, Observation.door_open, 15.5)
+    queue = d.queue("C0")
+    assert [s.floor for s in queue] == ["2", "5", "0"]
+    assert queue[0].pickups == (c.id,)
+    step(d, a, Progress.exited, 20.0)
+    assert d.rides[c.id].state is RideState.boarding
+    assert d.rides[b.id].state is RideState.riding
+
+
+def test_every_ride_completes_where_robots_join_a_stop_made_on_the_way() -> None:
+    """A seeded world (people stopping the cars) where a robot joined a stop its car made on
+    the way while the plan came back to that floor later for a rider: that rider's drop-off was
+    once lost, and the rider left in the car. Every ride completes."""
+    _, d, world = run_world(68, policy="shared", rides=14, people=0.3)
+    assert d.rides == {}
+    assert len(world.rides) == 14
+    assert all(state is RideState.completed for state in world.rides.values())
