@@ -113,13 +113,13 @@ class Run:
         return ordered[min(len(ordered) - 1, int(q * len(ordered)))]
 
 
-def _free_port() -> int:
+def free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         return int(s.getsockname()[1])
 
 
-def _cli(*args: str, env: dict[str, str]) -> str:
+def run_cli(*args: str, env: dict[str, str]) -> str:
     done = subprocess.run(
         [sys.executable, "-m", "broker.cli", *args], env=env, capture_output=True, text=True,
         check=True,
@@ -131,15 +131,15 @@ def _cli(*args: str, env: dict[str, str]) -> str:
 async def served(database_url: str, log: Path) -> AsyncIterator[tuple[str, str]]:
     """The broker serving the example building (its log in `log`); yields its URL and an
     admin token."""
-    port = _free_port()
+    port = free_port()
     env = {
         **os.environ,
         "BROKER_LEASES__TTL_S": "300",
         "BROKER_EMULATOR__PEOPLE_RATE": "0",
         "BROKER_ZENOH__ENABLED": "false",
     }  # REST only: never on zenoh's default port
-    _cli("migrate", "--database-url", database_url, env=env)
-    token = _cli(
+    run_cli("migrate", "--database-url", database_url, env=env)
+    token = run_cli(
         "token", "create", "--operator", "bench", "--role", "admin",
         "--database-url", database_url, env=env,
     )  # fmt: skip

@@ -18,7 +18,6 @@ from __future__ import annotations
 import argparse
 import asyncio
 import os
-import socket
 import subprocess
 import sys
 import tempfile
@@ -26,24 +25,14 @@ import time
 from collections.abc import Awaitable, Callable
 from pathlib import Path
 
+if __package__ in (None, ""):  # run as a script: python bench/robot_api.py
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from bench.api_load import free_port, run_cli
 from robot_agent.link import BrokerLink, BrokerUnreachable, LinkError
 
 ROOT = Path(__file__).resolve().parents[1]
 SITE = ROOT / "examples/paper-building/site.yaml"
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-def _cli(*args: str, env: dict[str, str]) -> str:
-    done = subprocess.run(
-        [sys.executable, "-m", "broker.cli", *args], env=env, capture_output=True, text=True,
-        check=True,
-    )  # fmt: skip
-    return done.stdout.strip()
 
 
 async def _timed(calls: list[Callable[[], Awaitable[object]]]) -> tuple[list[float], int, float]:
@@ -76,20 +65,22 @@ def _row(name: str, times: list[float], errors: int, wall: float) -> str:
 async def main(robots: int, reads: int) -> None:
     folder = tempfile.mkdtemp(prefix="bench-robot-api-")
     url = f"sqlite+aiosqlite:///{folder}/broker.db"
-    endpoint = f"tcp/127.0.0.1:{_free_port()}"
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
     env = {
         **os.environ,
         "BROKER_LEASES__TTL_S": "300",
         "BROKER_EMULATOR__PEOPLE_RATE": "0",
         "BROKER_ZENOH__LISTEN": f'["{endpoint}"]',
     }
-    _cli("migrate", "--database-url", url, env=env)
+    run_cli("migrate", "--database-url", url, env=env)
     names = [f"amr-{i}" for i in range(robots)]
-    tokens = [_cli("token", "create", "--robot", n, "--database-url", url, env=env) for n in names]
+    tokens = [
+        run_cli("token", "create", "--robot", n, "--database-url", url, env=env) for n in names
+    ]
     log = Path(folder) / "serve.log"
     process = subprocess.Popen(  # noqa: ASYNC220  (started once, before any load)
         [sys.executable, "-m", "broker.cli", "serve", "--site", str(SITE), "--emulate",
-         "--database-url", url, "--port", str(_free_port())],
+         "--database-url", url, "--port", str(free_port())],
         env=env, stdout=subprocess.DEVNULL, stderr=log.open("w"),
     )  # fmt: skip
     links: list[BrokerLink] = []
