@@ -79,8 +79,8 @@ def _common(parser: argparse.ArgumentParser) -> None:
 
 
 def demo_site(site: Site) -> Site:
-    """The paper building for a fleet: E2 gets a button device too (port 7102), so that
-    robots share two cars."""
+    """The paper building for a fleet: E2 gets a button device too, so that robots share
+    two cars."""
     elevators = []
     for spec in site.elevators:
         if spec.adapter.type == "none":
@@ -185,21 +185,24 @@ async def _run(
             zenoh_session = open_session(settings.zenoh)
         except ZenohUnavailable as exc:
             raise CommandError(str(exc)) from exc
+        setups = [
+            RobotSetup(robot_id, tokens[robot_id], missions, seed=args.seed * 1000 + n)
+            for n, (robot_id, missions) in enumerate(robots)
+        ]
+        # the devices are emulated in this process: on free ports, whatever the site says
+        emulator = Emulator(
+            site, seed=args.seed, people_rate=people_rate, speedup=args.speedup,
+            zenoh_session=zenoh_session, bind_port_override=0,
+        )  # fmt: skip
         try:
-            app = create_app(settings, site, clock=clock, zenoh_session=zenoh_session)
-            setups = [
-                RobotSetup(robot_id, tokens[robot_id], missions, seed=args.seed * 1000 + n)
-                for n, (robot_id, missions) in enumerate(robots)
-            ]
-            emulator = Emulator(
-                site, seed=args.seed, people_rate=people_rate, speedup=args.speedup,
-                zenoh_session=zenoh_session,
-            )  # fmt: skip
-            try:
-                async with emulator, _served(app, getattr(args, "port", 0)):
+            async with emulator:
+                app = create_app(
+                    settings, emulator.bound_site(), clock=clock, zenoh_session=zenoh_session
+                )
+                async with _served(app, getattr(args, "port", 0)):
                     return await _fleet(site, setups, settings, clock, duration_s, live)
-            except EmulatorError as exc:
-                raise CommandError(f"cannot emulate the elevators: {exc}") from exc
+        except EmulatorError as exc:
+            raise CommandError(f"cannot emulate the elevators: {exc}") from exc
         finally:
             zenoh_session.close()
 

@@ -103,6 +103,17 @@ class Emulator:
     ) -> None:
         await self.aclose()
 
+    def bound_site(self) -> Site:
+        """The site with each emulated TCP device at the port it is bound to (with
+        ``bind_port_override=0``: free ports), for the broker to connect to."""
+        elevators = []
+        for spec in self.site.elevators:
+            if isinstance(spec.adapter, TcpAdapterSpec) and spec.id in self.cars:
+                adapter = spec.adapter.model_copy(update={"port": self.port(spec.id)})
+                spec = spec.model_copy(update={"adapter": adapter})
+            elevators.append(spec)
+        return self.site.model_copy(update={"elevators": elevators})
+
     def port(self, elevator_id: str) -> int:
         server = self.cars[elevator_id].server
         if server is None:

@@ -27,7 +27,7 @@ from elevator_adapters.base import AdapterOptions
 from elevator_adapters.emulator.runner import Emulator
 from elevator_adapters.factory import open_adapter
 from fleet_tasks import Clock
-from site_model import Site, TcpAdapterSpec
+from site_model import Site
 
 FAST_ADAPTER = AdapterOptions(
     connect_timeout_s=1.0, command_timeout_s=1.0, unavailable_after_s=1.0, backoff_max_s=0.5
@@ -44,16 +44,6 @@ def free_port() -> int:
 def zenoh_on_free_port() -> ZenohSettings:
     """The robot API as an embedded peer on a free loopback port (multicast scouting off)."""
     return ZenohSettings(listen=[f"tcp/127.0.0.1:{free_port()}"])
-
-
-def site_on_ports(site: Site, emulator: Emulator) -> Site:
-    elevators = []
-    for spec in site.elevators:
-        if isinstance(spec.adapter, TcpAdapterSpec) and spec.id in emulator.cars:
-            adapter = spec.adapter.model_copy(update={"port": emulator.port(spec.id)})
-            spec = spec.model_copy(update={"adapter": adapter})
-        elevators.append(spec)
-    return site.model_copy(update={"elevators": elevators})
 
 
 @dataclass
@@ -137,7 +127,7 @@ async def running_broker(
 @asynccontextmanager
 async def emulated_site(site: Site, **options) -> AsyncIterator[tuple[Emulator, Site]]:
     async with Emulator(site, bind_port_override=0, **options) as emulator:
-        yield emulator, site_on_ports(site, emulator)
+        yield emulator, emulator.bound_site()
 
 
 async def wait_for(predicate, *, within_s: float = 10.0, every: float = 0.05):
