@@ -256,14 +256,16 @@ class Agent:
         if ride.drive is not None and ride.drive.done():
             ok = ride.drive.result()
             ride.drive = None
+            phase = ride.procedure.phase
             if ok:
                 ride.arrived = True
-            elif ride.procedure.phase is proc.Phase.entering:
+            elif phase is proc.Phase.entering:
                 await self.body.drive_out_of(ride.view.elevator_id or "", self.body.floor)
                 raise GaveUp("could not enter the car")
-            else:
+            elif phase is proc.Phase.exiting:
                 await self._alert(ride, "blocked", "blocked driving out of the car; trying again")
                 ride.pending = proc.DriveTo(proc.Waypoint.outside)
+            # at the hall, a drive to its car's door that failed is tried again (`_reposition`)
         action = ride.pending
         if action is None or ride.drive is not None:
             await self._reposition(ride)
@@ -341,11 +343,12 @@ class Agent:
             return
         self._beat_at = now
         try:
-            await self.clock_bound(self.broker.heartbeat())
+            await self._bounded(self.broker.heartbeat())
         except Exception as exc:  # the next step tries again; the lease outlives a few misses
             log.info("%s: heartbeat failed: %s", self.robot_id, exc)
 
-    async def clock_bound(self, call: Awaitable[T]) -> T:
+    async def _bounded(self, call: Awaitable[T]) -> T:
+        """`call`, cancelled after `query_timeout_s` of control time."""
         return await asyncio.wait_for(call, self.bounds.query_timeout_s / self.clock.speedup)
 
     async def _query(self, call: Callable[[], Awaitable[T]]) -> T:
@@ -354,7 +357,7 @@ class Agent:
         last: Exception | None = None
         for attempt in range(self.bounds.query_tries):
             try:
-                return await self.clock_bound(call())
+                return await self._bounded(call())
             except (TimeoutError, ConnectionError) as exc:
                 last = exc
             except Exception as exc:
@@ -377,7 +380,7 @@ class Agent:
         log.warning("alert: %s: %s", self.robot_id, message)
         self.alerts.append(message)
         try:
-            await self.clock_bound(self.broker.alert(message, ride.view.id if ride else None))
+            await self._bounded(self.broker.alert(message, ride.view.id if ride else None))
         except Exception as exc:  # the log has it; the broker may be what is down
             log.info("%s: alert not delivered: %s", self.robot_id, exc)
 

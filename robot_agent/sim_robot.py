@@ -29,6 +29,7 @@ from numpy.typing import NDArray
 from fleet_tasks import Clock, cancel_and_wait
 from robot_agent.altimeter import Barometer, Imu, VerticalFilter
 from robot_agent.elevator_geometry import ElevatorGeometry
+from robot_agent.errors import PlanningError
 from robot_agent.floor_maps import FloorMaps
 from robot_agent.grid import OccupancyGrid, floor_grid
 from robot_agent.link_views import Truth
@@ -183,7 +184,7 @@ class SimRobot:
         goal = self.building.pose(floor, waypoint)
         try:
             path = plan_path(self.building.grid(floor), self._estimate(), goal)
-        except (ValueError, RuntimeError):  # PlanningError: no way there
+        except PlanningError:  # no way there from where it believes it is
             return False
         self._waypoint = None
         arrived = await self._move(PathFollower(path))
@@ -222,8 +223,7 @@ class SimRobot:
         return self.building.elevator(self.floor, elevator_id)
 
     def _estimate(self) -> FloatArray:
-        if self._percept is not None and self._percept.pose_ok:
-            return self._percept.pose_estimate
+        """The pose it believes (its true pose where it was placed, before its first scan)."""
         return self._base.pose if self._percept is None else self._percept.pose_estimate
 
     async def _move(self, controller: PathFollower | TurnTo) -> bool:

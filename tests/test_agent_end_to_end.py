@@ -120,14 +120,21 @@ async def until(predicate, within_s: float = 120.0) -> None:
     await wait_for(check, within_s=within_s, every=0.05)
 
 
+async def riding(w: World, origin: str, destination: str) -> tuple[SimFleet, Any, Any]:
+    """One robot asking from `origin` to `destination`: its fleet, its run (a task) and its
+    body, once it is in the car and the car moves."""
+    fleet = await w.fleet(("amr-1", ride(origin, destination)))
+    run = asyncio.create_task(fleet.run(900))
+    body = fleet.robots[0].body
+    await until(lambda: body.in_car == "E1" and w.car.moving)
+    return fleet, run, body
+
+
 async def test_people_stop_the_car_on_the_way_and_the_robot_leaves_on_its_floor(
     empty_database_url, building
 ) -> None:
     async with world(empty_database_url, building) as w:
-        fleet = await w.fleet(("amr-1", ride("0", "3")))
-        run = asyncio.create_task(fleet.run(900))
-        body = fleet.robots[0].body
-        await until(lambda: body.in_car == "E1" and w.car.moving)
+        fleet, run, body = await riding(w, "0", "3")
         w.car.press_hall_call("2", Direction.UP)  # somebody waiting on 2, going up
         report = await run
     assert (report.rides, report.completed, report.arrived, report.wrong_floor) == (1, 1, 1, 0)
@@ -177,10 +184,7 @@ async def test_fire_mode_sends_the_rider_out_at_the_next_floor(
     empty_database_url, building
 ) -> None:
     async with world(empty_database_url, building) as w:
-        fleet = await w.fleet(("amr-1", ride("-1", "3")))
-        run = asyncio.create_task(fleet.run(900))
-        body = fleet.robots[0].body
-        await until(lambda: body.in_car == "E1" and w.car.moving)
+        _, run, body = await riding(w, "-1", "3")
         engine = w.broker.app.state.engine
         await engine.set_mode(elevator_id="E1", mode=Mode.fire, reason="drill", actor="test")
         await until(lambda: bool(body.exits), within_s=120)
