@@ -40,12 +40,14 @@ class Clock:
         return self._origin + (self._monotonic() - self._origin) * self.speedup
 
     def to_wall(self, t: float) -> float:
-        """Unix time of control time `t` (for saving and showing)."""
-        return self._wall_origin + (t - self._origin)
+        """Unix time of control time `t` (for saving and showing): when, in real time, control
+        time reaches `t`, so that a time saved by a faster run is never in a later run's
+        future."""
+        return self._wall_origin + (t - self._origin) / self.speedup
 
     def from_wall(self, unix: float) -> float:
         """Control time of Unix time `unix` (a timestamp saved by this or an earlier run)."""
-        return self._origin + (unix - self._wall_origin)
+        return self._origin + (unix - self._wall_origin) * self.speedup
 
     async def sleep(self, seconds: float) -> None:
         """Wait `seconds` of control time."""

@@ -37,3 +37,16 @@ def test_speedup_scales_control_time_and_wall_conversion_round_trips() -> None:
 def test_speedup_must_be_positive() -> None:
     with pytest.raises(ValueError, match="speedup must be positive"):
         Clock(speedup=0.0)
+
+
+def test_a_time_saved_by_a_faster_run_is_in_the_past_of_the_next() -> None:
+    mono, wall = Fake(100.0), Fake(1_700_000_000.0)
+    first = Clock(speedup=10.0, monotonic=mono, wall=wall)
+    mono.t += 30.0
+    wall.t += 30.0
+    saved = first.to_wall(first.now())  # 300 control seconds on, 30 real seconds on
+    assert saved == pytest.approx(wall.t)
+    mono.t += 5.0
+    wall.t += 5.0  # a restart, 5 s later
+    second = Clock(speedup=10.0, monotonic=mono, wall=wall)
+    assert second.now() - second.from_wall(saved) == pytest.approx(50.0)  # 5 s at 10x ago
