@@ -24,11 +24,14 @@ import logging
 import uuid
 from collections.abc import Callable, Mapping
 from dataclasses import replace
+from datetime import timedelta
 from functools import partial
 from typing import TypeVar
 
+from sqlalchemy import Table
 from sqlalchemy.ext.asyncio import AsyncSession, async_sessionmaker
 
+from broker.bookkeeping import Stamps
 from broker.config import Settings, dispatch_config
 from broker.core.car import Mode
 from broker.core.dispatcher import Dispatcher
@@ -45,11 +48,13 @@ from broker.core.errors import IllegalTransition, RequestConflict, UnknownElevat
 from broker.core.inputs import Health, Observation, Progress
 from broker.core.planner import Stop
 from broker.core.ride import Ride, RideState
+from broker.db import utcnow
 from broker.elevators.service import load_modes
 from broker.events import EventBus
 from broker.live import LiveStore
 from broker.outbox import NotStored, Outbox
 from broker.rides import service as rides
+from broker.robots.models import RobotRow
 from broker.snapshots import CarSnapshot, car_snapshot
 from broker.workers import LiveMirror, ModelSaver, send_commands
 from elevator_adapters.base import DeviceState, ElevatorAdapter
@@ -59,6 +64,7 @@ from site_model import Site
 log = logging.getLogger(__name__)
 
 T = TypeVar("T")
+HEARTBEAT_WRITE_EVERY = timedelta(seconds=30)  # a robot's last heartbeat in the database
 Input = Callable[[float], tuple[T, list[Effect]]]
 
 
@@ -95,6 +101,11 @@ class Engine:
         }
         self._mirror = LiveMirror(store)
         self._models = ModelSaver(sessionmaker, clock)  # the cars' learnt models (issue 8)
+        robots: Table = RobotRow.__table__  # type: ignore[assignment]
+        # each robot's last heartbeat, bookkeeping (the lease is in memory): written in batches
+        self.heartbeats = Stamps(
+            robots, "last_heartbeat_at", sessionmaker, resolution=HEARTBEAT_WRITE_EVERY
+        )
         self.started = False
 
     # ------------------------------------------------------------------ life
@@ -126,6 +137,7 @@ class Engine:
         spawn("live-store", self._mirror.run)
         spawn("ticker", self._ticker)
         spawn("car-models", self._models.run)
+        spawn("heartbeats", self.heartbeats.run)
         for car_id, adapter in self._adapters.items():
             adapter.start()
             spawn(f"watch-{car_id}", partial(self._watch, car_id, adapter))
@@ -140,6 +152,7 @@ class Engine:
             await adapter.aclose()
         await self.outbox.flush()
         await self._models.flush()
+        await self.heartbeats.flush()
         self.started = False
 
     # ------------------------------------------------------------------ use cases
@@ -214,6 +227,7 @@ class Engine:
     async def heartbeat(self, *, robot_id: str) -> float:
         """Renew the robot's lease; returns when it expires (Unix time)."""
         await self._durable(lambda now: self.dispatcher.heartbeat(robot_id=robot_id, now=now))
+        self.heartbeats.note(robot_id, utcnow())
         lease = self.dispatcher.leases[robot_id]
         return self.clock.to_wall(lease)
 

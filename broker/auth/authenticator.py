@@ -2,8 +2,14 @@
 
 A fleet sends a request per robot every second or so: reading the token's row on each, and
 writing its ``last_used_at``, would make every request a database transaction. Here:
-- a token's principal is cached for `cache_s` seconds (so a token revoked from the command line
-  is refused within that time, by every broker process);
+- a token's principal is looked up once and cached for `keep_s` seconds (an unknown token is
+  looked up on every use: a new token works at once);
+- revocations reach the cache by one query for every cached token together: every
+  `revoked_within_s` / 2 seconds, `run` reads the revoked credentials and forgets them; a cached
+  principal is trusted only while what is known of it (its lookup, or the last sweep that
+  started after) is at most `revoked_within_s` old. So a token revoked from the command line
+  is refused within `revoked_within_s` by every broker process, with one query per sweep
+  instead of one per token; with the database unreachable nothing is trusted past that;
 - ``last_used_at`` is bookkeeping: uses are noted in memory and written in one transaction
   every `flush_s` seconds (at most once a minute per credential, as before), by `run`.
 """
@@ -12,14 +18,14 @@ from __future__ import annotations
 
 import asyncio
 import time
-from datetime import datetime
 from typing import Any
 
-from sqlalchemy import Table, bindparam
+from sqlalchemy import Table, select
 from sqlalchemy.ext.asyncio import AsyncSession, async_sessionmaker
 
 from broker.auth.models import CredentialRow
 from broker.auth.service import LAST_USED_RESOLUTION, Principal, hash_token, lookup
+from broker.bookkeeping import Stamps
 from broker.db import utcnow
 
 __all__ = ["Authenticator"]
@@ -31,31 +37,38 @@ class Authenticator:
         sessionmaker: async_sessionmaker[AsyncSession],
         *,
         writer: async_sessionmaker[AsyncSession] | None = None,
-        cache_s: float = 5.0,
+        revoked_within_s: float = 5.0,
+        keep_s: float = 600.0,
         flush_s: float = 10.0,
     ) -> None:
-        self._sessionmaker = sessionmaker  # the lookups
+        self._sessionmaker = sessionmaker  # the lookups and the sweeps
         self._writer = writer or sessionmaker  # the batched last-used writes
-        self._cache_s, self._flush_s = cache_s, flush_s
-        # token hash -> (principal, when its last use was written or noted, monotonic expiry)
-        self._cache: dict[str, tuple[Principal, datetime | None, float]] = {}
-        self._used: dict[int, datetime] = {}  # credential id -> last use not yet written
-        self._lookups: dict[str, asyncio.Future[tuple[Principal, datetime | None, float]]] = {}
+        self._revoked_within_s, self._keep_s, self._flush_s = revoked_within_s, keep_s, flush_s
+        # token hash -> (principal, monotonic time of its lookup)
+        self._cache: dict[str, tuple[Principal, float]] = {}
+        self._swept_at = float("-inf")  # when the last successful sweep started (monotonic)
+        table: Table = CredentialRow.__table__  # type: ignore[assignment]
+        self.uses = Stamps(
+            table, "last_used_at", self._writer, resolution=LAST_USED_RESOLUTION, flush_s=flush_s
+        )
+        self._lookups: dict[str, asyncio.Future[tuple[Principal, float]]] = {}
 
     async def principal(self, token: str) -> Principal:
         """The principal of `token`; `InvalidToken` if it is unknown or revoked."""
         key = hash_token(token)
         cached = self._cache.get(key)
-        if cached is None or cached[2] <= time.monotonic():
+        if cached is None or not self._trusted(cached[1]):
             cached = await self._fetch(key, token)
-        principal, last_used, expiry = cached
-        at = utcnow()
-        if last_used is None or at - last_used >= LAST_USED_RESOLUTION:
-            self._used[principal.credential_id] = at
-            self._cache[key] = (principal, at, expiry)
+        principal = cached[0]
+        self.uses.note(principal.credential_id, utcnow())
         return principal
 
-    async def _fetch(self, key: str, token: str) -> tuple[Principal, datetime | None, float]:
+    def _trusted(self, fetched: float) -> bool:
+        now = time.monotonic()
+        known = max(fetched, self._swept_at) if fetched > now - self._keep_s else float("-inf")
+        return known >= now - self._revoked_within_s
+
+    async def _fetch(self, key: str, token: str) -> tuple[Principal, float]:
         """One lookup per token at a time: the requests that miss together share it (fifty
         requests with one token after its cache entry ended make one query, not fifty)."""
         pending = self._lookups.get(key)
@@ -70,35 +83,41 @@ class Authenticator:
         if not done.cancelled():
             done.exception()  # retrieved here: a waiter that gave up leaves it to nobody
 
-    async def _lookup(self, key: str, token: str) -> tuple[Principal, datetime | None, float]:
+    async def _lookup(self, key: str, token: str) -> tuple[Principal, float]:
+        started = time.monotonic()  # what the row says is true from here on
         async with self._sessionmaker() as session:
             principal, last_used = await lookup(session, token=token)
-        cached = (principal, last_used, time.monotonic() + self._cache_s)
+        self.uses.known(principal.credential_id, last_used)
+        cached = (principal, started)
         if len(self._cache) > 100_000:  # bounded: forget everything rather than grow
             self._cache.clear()
         self._cache[key] = cached
         return cached
 
+    async def sweep(self) -> None:
+        """Forget the cached principals of revoked credentials (one query for them all)."""
+        started = time.monotonic()
+        async with self._sessionmaker() as session:
+            revoked = set(
+                await session.scalars(
+                    select(CredentialRow.token_hash).where(CredentialRow.revoked_at.is_not(None))
+                )
+            )
+        for key in revoked & self._cache.keys():
+            del self._cache[key]
+        self._swept_at = max(self._swept_at, started)
+
     async def run(self) -> None:
+        """Sweep every `revoked_within_s` / 2 seconds and flush every `flush_s` seconds."""
+        period = self._revoked_within_s / 2
+        flushed = time.monotonic()
         while True:
-            await asyncio.sleep(self._flush_s)
-            await self.flush()
+            await self.sweep()
+            if time.monotonic() - flushed >= self._flush_s:
+                flushed = time.monotonic()
+                await self.flush()
+            await asyncio.sleep(period)
 
     async def flush(self) -> None:
-        """Write the noted uses in one transaction (kept for the next try if it fails)."""
-        used, self._used = self._used, {}
-        if not used:
-            return
-        try:
-            table: Table = CredentialRow.__table__  # type: ignore[assignment]
-            async with self._writer() as session:
-                await session.execute(
-                    table.update()
-                    .where(table.c.id == bindparam("credential"))
-                    .values(last_used_at=bindparam("at")),
-                    [{"credential": c, "at": at} for c, at in used.items()],
-                )
-                await session.commit()
-        except BaseException:
-            self._used = {**used, **self._used}
-            raise
+        """Write the noted uses (`Stamps.flush`)."""
+        await self.uses.flush()

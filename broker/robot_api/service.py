@@ -136,7 +136,7 @@ class RobotApi:
                     alert = await raise_alert(self._bus, session, principal, key_id, body)
                 return _json(alert)
             case "heartbeat":
-                async with self._writer() as session:
+                async with self._readers() as session:
                     lease, active = await heartbeat(engine, session, principal, key_id)
                 beat = HeartbeatOut(
                     robot_id=key_id,

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-from datetime import timedelta
 from typing import TYPE_CHECKING
 
 from sqlalchemy.ext.asyncio import AsyncSession
@@ -19,8 +18,6 @@ if TYPE_CHECKING:
     from broker.engine import Engine
     from broker.events import EventBus
 
-HEARTBEAT_WRITE_EVERY = timedelta(seconds=30)  # the lease is in memory; the row is bookkeeping
-
 
 async def registered_robot(session: AsyncSession, robot_id: str) -> RobotRow:
     """The robot's row; `NotFound` (404) if it was never registered."""
@@ -34,15 +31,13 @@ async def heartbeat(
     engine: Engine, session: AsyncSession, principal: Principal, robot_id: str
 ) -> tuple[float, Ride | None]:
     """Renew the robot's lease: when it now expires (Unix time) and the robot's live ride.
-    A robot beats for itself, an admin for any registered robot; `session` writes the
-    bookkeeping time and is closed before the engine runs."""
+    A robot beats for itself (no database round trip: its token names a registered robot), an
+    admin for any registered robot (`session` reads it, and is closed before the engine runs).
+    The engine notes the time for the robot's ``last_heartbeat_at`` (`Engine.heartbeats`)."""
     authorize_robot(principal, robot_id=robot_id, operator_role="admin")
-    row = await registered_robot(session, robot_id)
-    now = utcnow()
-    if row.last_heartbeat_at is None or now - row.last_heartbeat_at >= HEARTBEAT_WRITE_EVERY:
-        row.last_heartbeat_at = now
-        await session.commit()
-    await session.close()  # no connection is held while the engine works
+    if principal.kind != "robot":
+        await registered_robot(session, robot_id)
+        await session.close()  # no connection is held while the engine works
     lease = await engine.heartbeat(robot_id=robot_id)
     _, active = engine.robot(robot_id)
     return lease, active

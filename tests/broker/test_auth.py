@@ -233,3 +233,82 @@ async def test_requests_that_miss_the_cache_together_share_one_lookup(
     with pytest.raises(InvalidToken):
         await asyncio.gather(*(authenticator.principal("feb_unknown") for _ in range(5)))
     assert lookups == 2
+
+
+async def test_a_revoked_token_is_refused_after_the_next_sweep_with_one_query_for_all(
+    session: AsyncSession, session_factory: async_sessionmaker[AsyncSession]
+) -> None:
+    from broker.auth.authenticator import Authenticator
+
+    tokens = []
+    for n in range(20):
+        row, token = await create_credential(
+            session, kind="operator", subject=f"v{n}", role="viewer"
+        )
+        tokens.append((row.id, token))
+    await session.commit()
+    queries = 0
+
+    def counting() -> AsyncSession:
+        nonlocal queries
+        queries += 1
+        return session_factory()
+
+    authenticator = Authenticator(counting, revoked_within_s=60.0)  # type: ignore[arg-type]
+    for _, token in tokens:
+        await authenticator.principal(token)
+    assert queries == 20
+    await revoke(session, credential_id=tokens[3][0])
+    await session.commit()
+    # still trusted from its lookup: the cache answers, and does not know of the revocation
+    assert (await authenticator.principal(tokens[3][1])).subject == "v3"
+    await authenticator.sweep()
+    assert queries == 21  # one query for every cached token
+    with pytest.raises(InvalidToken, match="revoked"):
+        await authenticator.principal(tokens[3][1])
+    for _, token in tokens[4:]:
+        await authenticator.principal(token)
+    assert queries == 22  # the revoked one looked up again; the others from the cache
+
+
+async def test_a_cached_token_is_looked_up_again_when_no_sweep_ran_within_the_bound(
+    session: AsyncSession, session_factory: async_sessionmaker[AsyncSession]
+) -> None:
+    from broker.auth.authenticator import Authenticator
+
+    row, token = await create_credential(session, kind="operator", subject="v", role="viewer")
+    await session.commit()
+    authenticator = Authenticator(session_factory, revoked_within_s=0.2)
+    await authenticator.principal(token)
+    await revoke(session, credential_id=row.id)
+    await session.commit()
+    await asyncio.sleep(0.3)  # no sweep (the database could be unreachable): trust runs out
+    with pytest.raises(InvalidToken, match="revoked"):
+        await authenticator.principal(token)
+
+
+async def test_stamps_are_written_in_one_batch_at_their_resolution(
+    session: AsyncSession, session_factory: async_sessionmaker[AsyncSession]
+) -> None:
+    from datetime import UTC, datetime, timedelta
+
+    from sqlalchemy import Table
+
+    from broker.bookkeeping import Stamps
+
+    for n in range(3):
+        await create_robot_credential(session, robot_id=f"r{n}")
+    await session.commit()
+    table: Table = RobotRow.__table__  # type: ignore[assignment]
+    stamps = Stamps(table, "last_heartbeat_at", session_factory, resolution=timedelta(seconds=30))
+    t0 = datetime(2026, 12, 15, 12, 0, tzinfo=UTC)
+    assert stamps.note("r0", t0) and stamps.note("r1", t0)
+    assert not stamps.note("r0", t0 + timedelta(seconds=10))  # within the resolution
+    await stamps.flush()
+    assert stamps.note("r0", t0 + timedelta(seconds=31))
+    await stamps.flush()
+    await stamps.flush()  # nothing noted: nothing written
+
+    async with session_factory() as check:
+        beats = dict((await check.execute(select(RobotRow.id, RobotRow.last_heartbeat_at))).all())
+    assert beats == {"r0": t0 + timedelta(seconds=31), "r1": t0, "r2": None}

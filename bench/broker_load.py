@@ -1,0 +1,508 @@
+"""Benchmark: a fleet of 1,000 robots and 100 cars against the real broker process.
+
+A generated tower (`--cars` cars, each serving `--floors` floors, with floor and door
+feedback; two robots per car) is emulated in this process, each car's button device on its own
+loopback TCP port; the broker (`elevator-broker serve`, its own process, on PostgreSQL by
+default) drives them. This process also runs the robots, as a fleet's robots would:
+
+- every robot heartbeats every `--heartbeat-s` seconds (jittered) over zenoh, the whole run;
+- rides start as a Poisson process (`--ride-rate` per second, random floors, the robot already
+  at the hall), each driven to the end over zenoh: the robot follows its ride's publications,
+  reports `entered` on `enter` and `exited` on `exit`, and reads its ride when 2 s pass
+  without a publication;
+- the same number of robots again ask for rides over REST (`POST /api/v1/rides`), at the same
+  rate, cancelling each at once (the REST path's round trip, beside zenoh's).
+
+The robots share `--sessions` zenoh client sessions (a robot's queries carry its own token;
+the broker cannot tell them from one session each, and one process cannot hold a thousand).
+
+Measured: the round trip of every zenoh query (`zenoh_p50_ms`, `zenoh_p99_ms`, by kind too) and
+of every REST request; the event latency, from the moment an emulated device sends a changed
+state (`EVENT` on its TCP link) to the moment a robot's session receives the broker's
+`elevators/<id>` publication showing it (`event_p99_ms`); queries per second; the broker's CPU
+(share of one core) and memory (peak RSS) from /proc. The load runs `--duration` seconds after
+a warm-up. The last line is key=value pairs.
+
+    python bench/broker_load.py [--robots 1000] [--cars 100] [--duration 60]
+        [--database postgresql|sqlite] [--replicas 1]
+
+Targets (issue 12), on a 2-core machine: zenoh request p99 at most 10 ms and event p99 at most
+20 ms at 1,000 robots. For scale: Open-RMF's lift supervisor re-publishes a lift's state once a
+second and polls every half second, so its event latency is up to 500-1000 ms.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import contextlib
+import json
+import os
+import random
+import subprocess
+import sys
+import tempfile
+import time
+from collections import defaultdict
+from collections.abc import AsyncIterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+if __package__ in (None, ""):  # run as a script: python bench/broker_load.py
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import httpx
+import yaml
+import zenoh
+
+from bench.api_load import _create_postgres, free_port, run_cli
+from elevator_adapters.emulator.runner import Emulator
+from robot_agent.link import BrokerError, BrokerLink, LinkError
+from site_model import keys, load_site
+
+SITE_NAME = "tower"
+
+
+def tower(cars: int, floors: int) -> dict[str, Any]:
+    """The generated site: `cars` cars side by side on one hall, each serving every floor."""
+    waypoints = {}
+    for n in range(cars):
+        x = 2.0 * n
+        waypoints[f"C{n:03d}"] = {"x": x, "y": 0.0, "theta": 1.5707963}
+        waypoints[f"C{n:03d}I"] = {"x": x, "y": 2.0, "theta": 1.5707963}
+    names = [str(f) for f in range(floors)]
+    return {
+        "name": SITE_NAME,
+        "floors": [
+            {"name": name, "elevation": 3.5 * i, "waypoints": waypoints}
+            for i, name in enumerate(names)
+        ],
+        "elevators": [
+            {
+                "id": f"E{n:03d}",
+                "floors": names,
+                "capacity": {"robots": 2, "area_m2": 2.0},
+                "timing": {"speed_mps": 2.5, "accel_mps2": 1.0},
+                "adapter": {"type": "tcp", "host": "127.0.0.1", "port": 1},
+                "feedback": True,
+                "outside_waypoint": f"C{n:03d}",
+                "inside_waypoint": f"C{n:03d}I",
+            }
+            for n in range(cars)
+        ],
+    }
+
+
+def _pct(values: list[float], q: float) -> float:
+    if not values:
+        return float("nan")
+    ordered = sorted(values)
+    return ordered[min(len(ordered) - 1, int(q * len(ordered)))]
+
+
+@dataclass
+class Figures:
+    zenoh_ms: dict[str, list[float]] = field(default_factory=lambda: defaultdict(list))
+    rest_ms: list[float] = field(default_factory=list)
+    event_ms: list[float] = field(default_factory=list)
+    errors: dict[str, int] = field(default_factory=lambda: defaultdict(int))
+    rides_done: int = 0
+    rides_started: int = 0
+
+    def zenoh_all(self) -> list[float]:
+        return [t for times in self.zenoh_ms.values() for t in times]
+
+
+class Timed:
+    """A robot's link whose every query is timed into `figures` (by kind)."""
+
+    def __init__(self, link: BrokerLink, figures: Figures, measuring: list[bool]) -> None:
+        self.link, self.figures, self.measuring = link, figures, measuring
+
+    async def call(self, kind: str, coro: Any) -> Any:
+        start = time.perf_counter()
+        try:
+            result = await coro
+        except BrokerError as exc:
+            self.figures.errors[f"{kind}:{exc.code}"] += 1
+            raise
+        except LinkError as exc:
+            self.figures.errors[f"{kind}:{type(exc).__name__}"] += 1
+            raise
+        if self.measuring[0]:
+            self.figures.zenoh_ms[kind].append((time.perf_counter() - start) * 1000)
+        return result
+
+
+class EventClock:
+    """The event latency: when each emulated device sent a changed door state, and when a
+    robot session first received the broker's publication of the car showing it (only changes
+    sent while measuring: the broker published the cars' first states before the robots
+    subscribed)."""
+
+    def __init__(self, figures: Figures, measuring: list[bool]) -> None:
+        self.figures, self.measuring = figures, measuring
+        self.sent: dict[str, tuple[str, float]] = {}  # car -> (door, when sent)
+        self.seen: set[tuple[str, float]] = set()
+
+    def watch(self, emulator: Emulator) -> None:
+        for car_id, emulated in emulator.cars.items():
+            device = emulated.device
+            emit = device.emit_event
+
+            def timed_emit(car_id: str = car_id, device: Any = device, emit: Any = emit) -> None:
+                before = device._last_event
+                emit()
+                if device._last_event != before and self.measuring[0]:
+                    door = str(device.sim.car.door)
+                    if self.sent.get(car_id, ("", 0.0))[0] != door:
+                        self.sent[car_id] = (door, time.perf_counter())
+
+            device.emit_event = timed_emit
+
+    def on_sample(self, loop: asyncio.AbstractEventLoop, sample: zenoh.Sample) -> None:
+        at = time.perf_counter()  # on a zenoh thread: stamp first, then hand over
+        payload = sample.payload.to_bytes()
+        loop.call_soon_threadsafe(self._received, payload, at)
+
+    def _received(self, payload: bytes, at: float) -> None:
+        view = json.loads(payload)
+        car_id, door = view["id"], view["door"]
+        sent = self.sent.get(car_id)
+        if sent is None or sent[0] != door or (car_id, sent[1]) in self.seen:
+            return
+        self.seen.add((car_id, sent[1]))
+        if self.measuring[0]:
+            self.figures.event_ms.append((at - sent[1]) * 1000)
+
+
+async def robot_rides(
+    robot: Timed, floors: list[str], rng: random.Random, stop: asyncio.Event, figures: Figures
+) -> None:
+    """One ride to its end (or to `stop`): request at the hall, enter, exit."""
+    origin, destination = rng.sample(floors, 2)
+    link = robot.link
+    feed = link.rides()
+    try:
+        crid = f"r-{rng.getrandbits(48):012x}"
+        ride, _ = await robot.call(
+            "request", link.request_ride(crid, origin, destination, at_hall=True)
+        )
+        figures.rides_started += 1
+        state = ride
+        while not stop.is_set():
+            if state.instruction == "enter" and state.state == "boarding":
+                state = await robot.call("progress", link.progress(ride.id, "entered"))
+                continue
+            if state.instruction == "exit" and state.state == "alighting":
+                state = await robot.call("progress", link.progress(ride.id, "exited"))
+                continue
+            if state.state in ("completed", "failed", "cancelled", "expired"):
+                figures.rides_done += state.state == "completed"
+                return
+            updated = False
+            with contextlib.suppress(TimeoutError):
+                async with asyncio.timeout(2.0):
+                    async for update in feed:
+                        if update.id == ride.id:
+                            state, updated = update, True
+                            break
+            if not updated:  # nothing published for 2 s: read it
+                state = await robot.call("read", link.ride(ride.id))
+        with contextlib.suppress(LinkError):
+            await link.cancel(ride.id, "benchmark over")
+    except LinkError:
+        pass
+    finally:
+        feed.close()
+
+
+async def heartbeats(robot: Timed, period_s: float, stop: asyncio.Event) -> None:
+    await asyncio.sleep(random.Random(robot.link.robot_id).uniform(0, period_s))
+    while not stop.is_set():
+        with contextlib.suppress(LinkError):
+            await robot.call("heartbeat", robot.link.heartbeat())
+        await asyncio.sleep(period_s)
+
+
+class ProcStat:
+    """A process's CPU time and peak resident memory, from /proc."""
+
+    def __init__(self, pid: int) -> None:
+        self.pid = pid
+        self.ticks = os.sysconf("SC_CLK_TCK")
+
+    def cpu_s(self) -> float:
+        fields = Path(f"/proc/{self.pid}/stat").read_text().rsplit(")", 1)[1].split()
+        return (int(fields[11]) + int(fields[12])) / self.ticks
+
+    def peak_rss_mb(self) -> float:
+        for line in Path(f"/proc/{self.pid}/status").read_text().splitlines():
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1]) / 1024
+        return float("nan")
+
+
+@contextlib.asynccontextmanager
+async def brokers(
+    site_file: Path, database_url: str, replicas: int, folder: Path
+) -> AsyncIterator[tuple[list[subprocess.Popen[bytes]], list[str], str, str]]:
+    """`replicas` broker processes; yields them, their REST URLs, the zenoh endpoint (the
+    first's) and an admin token."""
+    env = {**os.environ, "BROKER_LEASES__TTL_S": "30", "BROKER_EMULATOR__PEOPLE_RATE": "0"}
+    run_cli("migrate", "--database-url", database_url, env=env)
+    admin = run_cli(
+        "token", "create", "--operator", "bench", "--role", "admin",
+        "--database-url", database_url, env=env,
+    )  # fmt: skip
+    processes, urls, endpoints = [], [], []
+    try:
+        for n in range(replicas):
+            port, endpoint = free_port(), f"tcp/127.0.0.1:{free_port()}"
+            replica_env = {**env, "BROKER_ZENOH__LISTEN": json.dumps([endpoint])}
+            if endpoints:
+                replica_env["BROKER_ZENOH__CONNECT"] = json.dumps(endpoints[:1])
+            log = (folder / f"broker-{n}.log").open("w")
+            processes.append(
+                subprocess.Popen(  # noqa: ASYNC220  (started once, before any load)
+                    [sys.executable, "-m", "broker.cli", "serve", "--site", str(site_file),
+                     "--database-url", database_url, "--port", str(port)],
+                    env=replica_env, stdout=subprocess.DEVNULL, stderr=log,
+                )  # fmt: skip
+            )
+            urls.append(f"http://127.0.0.1:{port}")
+            endpoints.append(endpoint)
+        async with httpx.AsyncClient(timeout=5.0) as client:
+            for url in urls:
+                for _ in range(600):
+                    with contextlib.suppress(httpx.HTTPError):
+                        if (await client.get(f"{url}/readyz")).status_code == 200:
+                            break
+                    await asyncio.sleep(0.1)
+                else:
+                    raise RuntimeError(f"the broker at {url} did not become ready (see {folder})")
+        yield processes, urls, endpoints[0], admin
+    finally:
+        for process in processes:
+            process.terminate()
+        for process in processes:
+            try:
+                process.wait(timeout=30)
+            except subprocess.TimeoutExpired:
+                process.kill()
+
+
+async def register(url: str, admin: str, robots: int) -> list[tuple[str, str]]:
+    """`robots` robots registered over REST: (id, token) each."""
+    gate = asyncio.Semaphore(8)
+
+    async def one(client: httpx.AsyncClient, i: int) -> tuple[str, str]:
+        robot_id = f"amr-{i:04d}"
+        async with gate:
+            for _ in range(50):
+                answer = await client.post("/api/v1/robots", json={"id": robot_id})
+                if answer.status_code == 201:
+                    return robot_id, str(answer.json()["token"])
+                await asyncio.sleep(0.2)  # 503 while the database is busy: try again
+        raise RuntimeError(f"registering {robot_id}: {answer.status_code} {answer.text}")
+
+    headers = {"Authorization": f"Bearer {admin}"}
+    async with httpx.AsyncClient(base_url=url, headers=headers, timeout=10.0) as client:
+        return list(await asyncio.gather(*(one(client, i) for i in range(robots))))
+
+
+async def rest_rides(
+    url: str, fleet: list[tuple[str, str]], rate: float, stop: asyncio.Event,
+    figures: Figures, measuring: list[bool], rng: random.Random, floors: list[str],
+) -> None:  # fmt: skip
+    """Rides asked over REST at `rate` per second, each cancelled at once."""
+    tasks: set[asyncio.Task[None]] = set()
+    async with httpx.AsyncClient(base_url=url, timeout=10.0) as client:
+
+        async def one(robot_id: str, token: str) -> None:
+            origin, destination = rng.sample(floors, 2)
+            headers = {"Authorization": f"Bearer {token}"}
+            body = {"client_request_id": f"rest-{rng.getrandbits(48):012x}",
+                    "origin": origin, "destination": destination}  # fmt: skip
+            start = time.perf_counter()
+            answer = await client.post("/api/v1/rides", json=body, headers=headers)
+            if measuring[0]:
+                figures.rest_ms.append((time.perf_counter() - start) * 1000)
+            if answer.status_code != 201:
+                figures.errors[f"rest:{answer.status_code}"] += 1
+                return
+            ride_id = answer.json()["id"]
+            await client.post(f"/api/v1/rides/{ride_id}/cancel", json={}, headers=headers)
+
+        free = list(fleet)
+        while not stop.is_set():
+            await asyncio.sleep(rng.expovariate(rate))
+            if not free:
+                continue
+            robot = free.pop(rng.randrange(len(free)))
+            task = asyncio.create_task(one(*robot))
+            tasks.add(task)
+            task.add_done_callback(lambda t, robot=robot: (tasks.discard(t), free.append(robot)))
+        await asyncio.gather(*tasks, return_exceptions=True)
+
+
+async def main(options: argparse.Namespace) -> dict[str, Any]:
+    rng = random.Random(options.seed)
+    folder = Path(tempfile.mkdtemp(prefix="bench-broker-load-"))
+    template = folder / "template.yaml"
+    template.write_text(yaml.safe_dump(tower(options.cars, options.floors)))
+    emulator = Emulator(load_site(template), bind_port_override=0, seed=options.seed)
+    figures, measuring = Figures(), [False]
+    clock = EventClock(figures, measuring)
+    async with emulator:
+        clock.watch(emulator)
+        site_file = folder / "site.yaml"
+        bound = tower(options.cars, options.floors)
+        for spec in bound["elevators"]:
+            spec["adapter"]["port"] = emulator.port(spec["id"])
+        site_file.write_text(yaml.safe_dump(bound))
+        if options.database == "postgresql":
+            database_url = await _create_postgres(options.postgres_admin)
+        else:
+            database_url = f"sqlite+aiosqlite:///{folder}/broker.db"
+        async with brokers(site_file, database_url, options.replicas, folder) as (
+            processes, urls, endpoint, admin,
+        ):  # fmt: skip
+            fleet = await register(urls[0], admin, options.robots)
+            zenoh_fleet, rest_fleet = fleet[: options.robots // 2], fleet[options.robots // 2 :]
+            config = zenoh.Config.from_json5(json.dumps({
+                "mode": "client", "connect": {"endpoints": [endpoint]},
+                "scouting": {"multicast": {"enabled": False}},
+            }))  # fmt: skip
+            sessions = [
+                await asyncio.to_thread(zenoh.open, config) for _ in range(options.sessions)
+            ]
+            loop = asyncio.get_running_loop()
+            subscribers = [
+                s.declare_subscriber(
+                    keys.elevator_key(SITE_NAME, "*"), lambda x: clock.on_sample(loop, x)
+                )
+                for s in sessions
+            ]
+            robots = [
+                Timed(BrokerLink(sessions[i % len(sessions)], SITE_NAME, token, robot_id, 10.0),
+                      figures, measuring)
+                for i, (robot_id, token) in enumerate(fleet)
+            ]  # fmt: skip
+            stop = asyncio.Event()
+            floors = [str(f) for f in range(options.floors)]
+            background = [
+                asyncio.create_task(heartbeats(r, options.heartbeat_s, stop)) for r in robots
+            ]
+            riders = robots[: len(zenoh_fleet)]
+            rides: set[asyncio.Task[None]] = set()
+
+            async def start_rides() -> None:
+                idle = list(riders)
+                while not stop.is_set():
+                    await asyncio.sleep(rng.expovariate(options.ride_rate))
+                    if not idle:
+                        continue
+                    robot = idle.pop(rng.randrange(len(idle)))
+                    task = asyncio.create_task(robot_rides(robot, floors, rng, stop, figures))
+                    rides.add(task)
+                    task.add_done_callback(
+                        lambda t, robot=robot: (rides.discard(t), idle.append(robot))
+                    )
+
+            background.append(asyncio.create_task(start_rides()))
+            background.append(asyncio.create_task(rest_rides(
+                urls[-1], rest_fleet, options.ride_rate, stop, figures, measuring, rng, floors,
+            )))  # fmt: skip
+            stats = [ProcStat(p.pid) for p in processes] + [ProcStat(os.getpid())]
+            await asyncio.sleep(options.warmup)
+            measuring[0] = True
+            cpu0, start = [s.cpu_s() for s in stats], time.perf_counter()
+            await asyncio.sleep(options.duration)
+            measuring[0] = False
+            wall = time.perf_counter() - start
+            cpu = [(s.cpu_s() - c) / wall for s, c in zip(stats, cpu0, strict=True)]
+            rss = [s.peak_rss_mb() for s in stats]
+            own_cpu, cpu, rss = cpu.pop(), cpu, rss[:-1]
+            stop.set()
+            await asyncio.gather(*background, *rides, return_exceptions=True)
+            for subscriber in subscribers:
+                subscriber.undeclare()
+            for session in sessions:
+                session.close()
+    return report(options, figures, wall, cpu, rss, own_cpu)
+
+
+def report(
+    options: argparse.Namespace,
+    figures: Figures,
+    wall: float,
+    cpu: list[float],
+    rss: list[float],
+    own_cpu: float,
+) -> dict[str, Any]:
+    print(
+        f"\n### {options.robots} robots ({options.robots // 2} over zenoh on "
+        f"{options.sessions} sessions, {options.robots - options.robots // 2} over REST), "
+        f"{options.cars} cars x {options.floors} floors, {options.replicas} broker "
+        f"replica(s) on {options.database}; {wall:.0f} s measured\n"
+    )
+    print("| traffic | count | per s | p50 ms | p99 ms | max ms |")
+    print("|---|---|---|---|---|---|")
+    rows = {f"zenoh {k}": v for k, v in sorted(figures.zenoh_ms.items())}
+    rows |= {"zenoh, all queries": figures.zenoh_all(), "REST POST /rides": figures.rest_ms,
+             "event: device -> robot": figures.event_ms}  # fmt: skip
+    for name, times in rows.items():
+        print(
+            f"| {name} | {len(times)} | {len(times) / wall:.0f} | {_pct(times, 0.5):.1f} | "
+            f"{_pct(times, 0.99):.1f} | {max(times, default=float('nan')):.1f} |"
+        )
+    errors = ", ".join(f"{k} {v}" for k, v in sorted(figures.errors.items())) or "none"
+    print(f"\n- errors: {errors}")
+    print(f"- rides over zenoh: {figures.rides_started} started, {figures.rides_done} completed")
+    for n, (c, r) in enumerate(zip(cpu, rss, strict=True)):
+        print(f"- broker {n}: CPU {100 * c:.0f} % of one core, peak RSS {r:.0f} MB")
+    print(f"- this process (robots and emulated cars): CPU {100 * own_cpu:.0f} % of one core")
+    print("- Open-RMF's lift supervisor: state re-published once a second, polled every 0.5 s")
+    queries = figures.zenoh_all()
+    summary = {
+        "robots": options.robots,
+        "cars": options.cars,
+        "replicas": options.replicas,
+        "database": options.database,
+        "zenoh_p50_ms": round(_pct(queries, 0.5), 2),
+        "zenoh_p99_ms": round(_pct(queries, 0.99), 2),
+        "zenoh_request_p99_ms": round(_pct(figures.zenoh_ms["request"], 0.99), 2),
+        "rest_p99_ms": round(_pct(figures.rest_ms, 0.99), 2),
+        "event_p50_ms": round(_pct(figures.event_ms, 0.5), 2),
+        "event_p99_ms": round(_pct(figures.event_ms, 0.99), 2),
+        "requests_per_s": round((len(queries) + len(figures.rest_ms)) / wall),
+        "errors": sum(figures.errors.values()),
+        "rides_completed": figures.rides_done,
+        "broker_cpu": round(sum(cpu), 2),
+        "broker_rss_mb": round(max(rss)),
+    }
+    print(" ".join(f"{k}={v}" for k, v in summary.items()))
+    return summary
+
+
+def parse(argv: list[str] | None = None) -> argparse.Namespace:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--robots", type=int, default=1000)
+    parser.add_argument("--cars", type=int, default=100)
+    parser.add_argument("--floors", type=int, default=10)
+    parser.add_argument("--sessions", type=int, default=20, help="zenoh sessions the robots share")
+    parser.add_argument("--heartbeat-s", type=float, default=2.5)
+    parser.add_argument("--ride-rate", type=float, default=2.0, help="rides started per second")
+    parser.add_argument("--warmup", type=float, default=10.0)
+    parser.add_argument("--duration", type=float, default=60.0)
+    parser.add_argument("--database", choices=("postgresql", "sqlite"), default="postgresql")
+    parser.add_argument("--postgres-admin", default="postgresql://postgres@127.0.0.1:5432/postgres")
+    parser.add_argument("--replicas", type=int, default=1)
+    parser.add_argument("--seed", type=int, default=1)
+    return parser.parse_args(argv)
+
+
+if __name__ == "__main__":
+    asyncio.run(main(parse()))
