@@ -264,13 +264,12 @@ async def brokers(
             if endpoints:
                 replica_env["BROKER_ZENOH__CONNECT"] = json.dumps(endpoints[:1])
             log = (folder / f"broker-{n}.log").open("w")
-            processes.append(
-                subprocess.Popen(  # noqa: ASYNC220  (started once, before any load)
-                    [sys.executable, "-m", "broker.cli", "serve", "--site", str(site_file),
-                     "--database-url", database_url, "--port", str(port)],
-                    env=replica_env, stdout=subprocess.DEVNULL, stderr=log,
-                )  # fmt: skip
-            )
+            process = subprocess.Popen(  # noqa: ASYNC220  (started once, before any load)
+                [sys.executable, "-m", "broker.cli", "serve", "--site", str(site_file),
+                 "--database-url", database_url, "--port", str(port)],
+                env=replica_env, stdout=subprocess.DEVNULL, stderr=log,
+            )  # fmt: skip
+            processes.append(process)
             urls.append(f"http://127.0.0.1:{port}")
             endpoints.append(endpoint)
         async with httpx.AsyncClient(timeout=5.0) as client:

@@ -5,11 +5,13 @@ writing its ``last_used_at``, would make every request a database transaction. H
 - a token's principal is looked up once and cached for `keep_s` seconds (an unknown token is
   looked up on every use: a new token works at once);
 - revocations reach the cache by one query for every cached token together: every
-  `revoked_within_s` / 2 seconds, `run` reads the revoked credentials and forgets them; a cached
+  `revoked_within_s` / 5 seconds, `run` reads the revoked credentials and forgets them; a cached
   principal is trusted only while what is known of it (its lookup, or the last sweep that
   started after) is at most `revoked_within_s` old. So a token revoked from the command line
   is refused within `revoked_within_s` by every broker process, with one query per sweep
-  instead of one per token; with the database unreachable nothing is trusted past that;
+  instead of one per token. When the sweeps fall behind (a slow database), the requests that
+  find their token untrusted share one sweep rather than each looking its token up; with the
+  database unreachable nothing is trusted past `revoked_within_s`;
 - ``last_used_at`` is bookkeeping: uses are noted in memory and written in one transaction
   every `flush_s` seconds (at most once a minute per credential, as before), by `run`.
 """
@@ -17,6 +19,7 @@ writing its ``last_used_at``, would make every request a database transaction. H
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import time
 from typing import Any
 
@@ -52,11 +55,15 @@ class Authenticator:
             table, "last_used_at", self._writer, resolution=LAST_USED_RESOLUTION, flush_s=flush_s
         )
         self._lookups: dict[str, asyncio.Future[tuple[Principal, float]]] = {}
+        self._sweeping: asyncio.Future[None] | None = None
 
     async def principal(self, token: str) -> Principal:
         """The principal of `token`; `InvalidToken` if it is unknown or revoked."""
         key = hash_token(token)
         cached = self._cache.get(key)
+        if cached is not None and not self._trusted(cached[1]):
+            await self._sweep_once()  # late (a slow database): one sweep for every waiter
+            cached = self._cache.get(key)
         if cached is None or not self._trusted(cached[1]):
             cached = await self._fetch(key, token)
         principal = cached[0]
@@ -94,6 +101,20 @@ class Authenticator:
         self._cache[key] = cached
         return cached
 
+    async def _sweep_once(self) -> None:
+        """`sweep`, shared by the requests that wait for it together."""
+        if self._sweeping is None:
+            self._sweeping = asyncio.ensure_future(self.sweep())
+
+            def done(future: asyncio.Future[None]) -> None:
+                self._sweeping = None
+                if not future.cancelled():
+                    future.exception()  # retrieved: a failed sweep leaves the lookups to it
+
+            self._sweeping.add_done_callback(done)
+        with contextlib.suppress(Exception):
+            await asyncio.shield(self._sweeping)
+
     async def sweep(self) -> None:
         """Forget the cached principals of revoked credentials (one query for them all)."""
         started = time.monotonic()
@@ -108,8 +129,8 @@ class Authenticator:
         self._swept_at = max(self._swept_at, started)
 
     async def run(self) -> None:
-        """Sweep every `revoked_within_s` / 2 seconds and flush every `flush_s` seconds."""
-        period = self._revoked_within_s / 2
+        """Sweep every `revoked_within_s` / 5 seconds and flush every `flush_s` seconds."""
+        period = self._revoked_within_s / 5
         flushed = time.monotonic()
         while True:
             await self.sweep()

@@ -24,7 +24,15 @@ from typing import TYPE_CHECKING
 from broker.core import stops
 from broker.core.car import Car, Phase
 from broker.core.config import DispatchConfig, Policy
-from broker.core.planner import Insertion, Load, completion_times, fits, insert_ride
+from broker.core.floors import travel_time
+from broker.core.planner import (
+    CarProfile,
+    Insertion,
+    Load,
+    completion_times,
+    fits,
+    insert_ride,
+)
 from broker.core.ride import Ride, RideEvent, RideState
 
 if TYPE_CHECKING:
@@ -32,6 +40,7 @@ if TYPE_CHECKING:
 
 ABOARD = (RideState.riding, RideState.arrived, RideState.alighting)
 HANDOVER_GAIN_S = 10.0  # seconds sooner an idle car must finish a ride to take it over
+BOUND_SLACK_S = 1e-6  # a car whose lower bound is within this of the best is still searched
 
 
 def rank(config: DispatchConfig, ride: Ride, now: float) -> tuple[float, float]:
@@ -92,6 +101,26 @@ def start_floor(car: Car) -> str:
     return (car.plan[0].floor if at_stop else car.floor.value) or car.spec.floors[0]
 
 
+def lower_bound(profile: CarProfile, start: str, ride: Ride) -> float:
+    """The least `insert_ride`'s cost of `ride` can be on a car whose plan starts at `start`:
+    the ride's own completion time with nothing else in the way (a trip to its origin, a stop
+    there, the trip on, a stop at its destination, each stop taking its door cycle and one
+    robot's drive at least), and no delay to anyone. A plan's trips through other floors only
+    take longer: travel time is increasing and subadditive in distance (concave, from 0)."""
+    e = profile.elevations
+
+    def trip(a: str, b: str) -> float:
+        distance = e[b] - e[a]
+        if not distance:
+            return 0.0
+        return profile.start_delay_s + travel_time(
+            distance, speed=profile.speed, accel=profile.accel
+        )
+
+    stop = profile.door_cycle_s + profile.transfer_s
+    return trip(start, ride.origin) + stop + trip(ride.origin, ride.destination) + stop
+
+
 def context(t: Turn, car: Car, aboard: dict[str, float]) -> Context:
     in_plan = {rid: t.rides[rid].footprint_m2 for rid in car.ride_ids() if rid in t.rides}
     start = start_floor(car)
@@ -140,12 +169,27 @@ def assign(t: Turn) -> None:
         avoid_car, avoid_until = avoid.get(ride.id, ("", 0.0))
         failed = memo.failed.get(ride.id, {})
         tried = False
-        for car in t.cars.values():
+        candidates = []
+        for n, car in enumerate(t.cars.values()):
             ctx = contexts.get(car.id)
             if ctx is None or not car.serves(ride.origin, ride.destination):
                 continue
             if (car.id == avoid_car and t.now < avoid_until) or failed.get(car.id) == ctx.version:
                 continue
+            candidates.append((lower_bound(car.profile, ctx.start, ride), n, car, ctx))
+        # branch and bound: the cars by the least their insertion could cost; a car whose
+        # bound exceeds the best cost found cannot win, nor can a later car of the site's
+        # order whose bound equals it (ties go to the earlier car). The choice is the one
+        # searching every car makes (up to costs within BOUND_SLACK_S), with fewer searches:
+        # of 100 idle cars, the nearest
+        candidates.sort(key=lambda c: (c[0], c[1]))
+        best_n = 0
+        for bound, n, car, ctx in candidates:
+            if best is not None:
+                if bound > best[1].cost_s + BOUND_SLACK_S:
+                    break
+                if bound > best[1].cost_s - BOUND_SLACK_S and n > best_n:
+                    continue
             found = None
             room = len(ctx.in_plan) < t.config.max_plan_rides  # the planning horizon
             if room and fits(car.profile, {ride.id: ride.footprint_m2}):  # else no plan can
@@ -153,8 +197,8 @@ def assign(t: Turn) -> None:
                 found = _insert(t, car, ride, ctx)
             if found is None:
                 memo.failed.setdefault(ride.id, failed)[car.id] = ctx.version
-            elif best is None or found.cost_s < best[1].cost_s:
-                best = (car, found)
+            elif best is None or (found.cost_s, n) < (best[1].cost_s, best_n):
+                best, best_n = (car, found), n
         tries += tried
         if best is None:
             memo.ruled_out[ride.id] = memo.generation

@@ -147,11 +147,25 @@ class FloorEstimator:
 
     # -- what it believes ------------------------------------------------------------------
     @property
+    def _joint(self) -> list[list[float]]:
+        """P(timing hypothesis, floor), ``[hypothesis][floor]``; only ever replaced whole, so
+        the floors' marginal is computed once per change (the planner asks every car's floor
+        at every assignment)."""
+        return self._joint_rows
+
+    @_joint.setter
+    def _joint(self, joint: list[list[float]]) -> None:
+        self._joint_rows = joint
+        self._marginal: dict[str, float] | None = None
+
+    @property
     def belief(self) -> dict[str, float]:
         """The probability of each floor."""
-        n = len(self.floors)
-        marginal = [sum(row[i] for row in self._joint) for i in range(n)]
-        return dict(zip(self.floors, marginal, strict=True))
+        if self._marginal is None:
+            n = len(self.floors)
+            marginal = [sum(row[i] for row in self._joint) for i in range(n)]
+            self._marginal = dict(zip(self.floors, marginal, strict=True))
+        return dict(self._marginal)
 
     @belief.setter
     def belief(self, belief: dict[str, float]) -> None:

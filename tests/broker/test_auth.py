@@ -312,3 +312,30 @@ async def test_stamps_are_written_in_one_batch_at_their_resolution(
     async with session_factory() as check:
         beats = dict((await check.execute(select(RobotRow.id, RobotRow.last_heartbeat_at))).all())
     assert beats == {"r0": t0 + timedelta(seconds=31), "r1": t0, "r2": None}
+
+
+async def test_requests_with_untrusted_cached_tokens_share_one_sweep(
+    session: AsyncSession, session_factory: async_sessionmaker[AsyncSession]
+) -> None:
+    from broker.auth.authenticator import Authenticator
+
+    tokens = []
+    for n in range(30):
+        _, token = await create_credential(session, kind="operator", subject=f"v{n}", role="viewer")
+        tokens.append(token)
+    await session.commit()
+    queries = 0
+
+    def counting() -> AsyncSession:
+        nonlocal queries
+        queries += 1
+        return session_factory()
+
+    authenticator = Authenticator(counting, revoked_within_s=0.2)  # type: ignore[arg-type]
+    for token in tokens:
+        await authenticator.principal(token)
+    assert queries == 30
+    await asyncio.sleep(0.3)  # the sweeps fell behind: no cached token is trusted now
+    principals = await asyncio.gather(*(authenticator.principal(t) for t in tokens))
+    assert [p.subject for p in principals] == [f"v{n}" for n in range(30)]
+    assert queries == 31  # one sweep for all thirty, no lookup

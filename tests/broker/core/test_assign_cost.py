@@ -3,6 +3,9 @@
 
 from __future__ import annotations
 
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
 from broker.core.ride import RideState
 
 from .conftest import make_dispatcher, make_site
@@ -91,3 +94,67 @@ def test_a_plan_holds_at_most_the_horizon_and_the_rest_wait_in_rank_order():
     d.tick(now=20.2)
     assert d.rides[rides[3].id].elevator_id is not None
     assert all(d.rides[r.id].state is RideState.queued for r in rides[4:])
+
+
+def _at_floors(d, floors: list[str], *, now: float) -> None:
+    from broker.core.inputs import DoorState, Health
+
+    for car_id, floor in zip(d.cars, floors, strict=True):
+        d.adapter_state(
+            elevator_id=car_id, health=Health.connected, floor=floor, door=DoorState.closed,
+            now=now,
+        )  # fmt: skip
+
+
+def test_of_many_idle_cars_only_the_nearest_are_searched():
+    d = make_dispatcher(make_site(cars=20, floors=10), lease_ttl_s=1e4)
+    _at_floors(d, [str(i % 10) for i in range(20)], now=0.5)
+    before = d.insertion_searches
+    ride = ask(d, "r", now=1.0, trip=("7", "2"))
+    assert d.insertion_searches - before <= 2  # the two cars at floor 7, not all twenty
+    assert d.rides[ride.id].elevator_id == "C7"  # of the two, the first in the site's order
+
+
+@settings(max_examples=60, deadline=None, derandomize=True)
+@given(
+    floors=st.lists(st.integers(0, 5), min_size=6, max_size=6),
+    trips=st.lists(st.tuples(st.integers(0, 5), st.integers(0, 5)), min_size=1, max_size=14),
+)
+def test_branch_and_bound_gives_the_car_a_search_of_every_car_gives(floors, trips):
+    """Before each request, the cheapest insertion over every car (ties to the earlier car)
+    is computed by brute force; the dispatcher must give the ride that car."""
+    from broker.core import assignment
+    from broker.core.planner import Load, insert_ride
+
+    d = make_dispatcher(make_site(cars=6, floors=6), lease_ttl_s=1e4)
+    _at_floors(d, [str(f) for f in floors], now=0.5)
+    now = 1.0
+    for k, (a, b) in enumerate(trips):
+        if a == b:
+            continue
+        now += 1.0
+        d.tick(now=now)  # settle anything pending, so the request's assign handles only it
+        if any(r.state is RideState.queued for r in d.rides.values()):
+            return  # a ride waits: the next assign considers it first; not this test's case
+        aboard = {c: {} for c in d.cars}
+        for r in d.rides.values():
+            if r.state in assignment.ABOARD and r.elevator_id:
+                aboard[r.elevator_id][r.id] = r.footprint_m2
+        expected, best = None, None
+        for car in d.cars.values():
+            if not car.assignable:
+                continue
+            in_plan = {rid: d.rides[rid].footprint_m2 for rid in car.ride_ids() if rid in d.rides}
+            if len(in_plan) >= d.config.max_plan_rides:
+                continue
+            found = insert_ride(
+                car.profile, start_floor=assignment.start_floor(car), plan=car.plan,
+                aboard=Load(aboard[car.id]), footprints={**in_plan, "new": 0.3}, ride_id="new",
+                origin=str(a), destination=str(b), policy=d.config.policy,
+                delayed=car.delayed, max_delay_s=d.config.max_delay_s,
+                locked=1 if car.phase is not assignment.Phase.idle else 0,
+            )  # fmt: skip
+            if found is not None and (best is None or found.cost_s < best):
+                expected, best = car.id, found.cost_s
+        ride = ask(d, f"r{k}", now=now, trip=(str(a), str(b)))
+        assert d.rides[ride.id].elevator_id == expected
