@@ -8,6 +8,7 @@ built at import time.
 from __future__ import annotations
 
 import asyncio
+import gc
 import logging
 from collections.abc import AsyncIterator, Callable, Mapping
 from contextlib import asynccontextmanager
@@ -48,6 +49,7 @@ def create_app(
     store: LiveStore | None = None,
     clock: Clock | None = None,
     zenoh_session: zenoh.Session | None = None,
+    freeze_gc: bool = False,
 ) -> FastAPI:
     """The broker's app. `clock` is the control clock (`Clock(speedup=...)` for runs against
     an emulator running faster than real time). The robot API is served on `zenoh_session`
@@ -116,6 +118,11 @@ def create_app(
         engine.supervisor.spawn("token-usage", authenticator.run)
         if robot_api is not None:
             robot_api.serve()
+        if freeze_gc:
+            # what is built by now lives as long as the process: out of the cyclic collector's
+            # sight (gc.freeze), its full collections scan only what came later
+            gc.collect()
+            gc.freeze()
         try:
             yield
         finally:
@@ -197,7 +204,7 @@ def serve(settings: Settings, site: Site, *, host: str, port: int, emulate: bool
     # opened here, before anything starts, so that a taken port stops `serve` with one line
     # (`ZenohUnavailable`); the emulated cars publish their ground truth on it too
     session = open_session(settings.zenoh) if settings.zenoh.enabled else None
-    app = create_app(settings, site, zenoh_session=session)
+    app = create_app(settings, site, zenoh_session=session, freeze_gc=True)
     # asyncio's own loop, the one the tests run on (the emulator's device server and the event
     # stream's buffer limits are not what uvloop's transports expect); httptools parses HTTP
     config = uvicorn.Config(app, host=host, port=port, log_level="info", loop="asyncio")
