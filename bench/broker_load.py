@@ -36,6 +36,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import contextlib
+import gc
 import json
 import os
 import random
@@ -105,6 +106,7 @@ def _pct(values: list[float], q: float) -> float:
 class Figures:
     zenoh_ms: dict[str, list[float]] = field(default_factory=lambda: defaultdict(list))
     rest_ms: list[float] = field(default_factory=list)
+    lag_ms: list[float] = field(default_factory=list)  # this process's event loop, late by
     event_ms: list[float] = field(default_factory=list)
     errors: dict[str, int] = field(default_factory=lambda: defaultdict(int))
     rides_done: int = 0
@@ -216,6 +218,16 @@ async def robot_rides(
         pass
     finally:
         feed.close()
+
+
+async def loop_lag(figures: Figures, measuring: list[bool], stop: asyncio.Event) -> None:
+    """How late this process's own event loop runs a 1 ms timer: the part of every latency
+    measured here that is the robots' side, not the broker's."""
+    while not stop.is_set():
+        start = time.perf_counter()
+        await asyncio.sleep(0.001)
+        if measuring[0]:
+            figures.lag_ms.append((time.perf_counter() - start) * 1000 - 1.0)
 
 
 async def heartbeats(robot: Timed, period_s: float, stop: asyncio.Event) -> None:
@@ -411,6 +423,9 @@ async def main(options: argparse.Namespace) -> dict[str, Any]:
                     )
 
             background.append(asyncio.create_task(start_rides()))
+            background.append(asyncio.create_task(loop_lag(figures, measuring, stop)))
+            gc.collect()
+            gc.freeze()  # as `serve` does: the set-up out of the collector's full scans
             background.append(asyncio.create_task(rest_rides(
                 urls[-1], rest_fleet, options.ride_rate, stop, figures, measuring, rng, floors,
             )))  # fmt: skip
@@ -462,7 +477,11 @@ def report(
     print(f"- rides over zenoh: {figures.rides_started} started, {figures.rides_done} completed")
     for n, (c, r) in enumerate(zip(cpu, rss, strict=True)):
         print(f"- broker {n}: CPU {100 * c:.0f} % of one core, peak RSS {r:.0f} MB")
-    print(f"- this process (robots and emulated cars): CPU {100 * own_cpu:.0f} % of one core")
+    print(
+        f"- this process (robots and emulated cars): CPU {100 * own_cpu:.0f} % of one core; "
+        f"its event loop late by p50 {_pct(figures.lag_ms, 0.5):.1f} ms, p99 "
+        f"{_pct(figures.lag_ms, 0.99):.1f} ms (included in the figures above)"
+    )
     print("- Open-RMF's lift supervisor: state re-published once a second, polled every 0.5 s")
     queries = figures.zenoh_all()
     summary = {
@@ -479,6 +498,7 @@ def report(
         "requests_per_s": round((len(queries) + len(figures.rest_ms)) / wall),
         "errors": sum(figures.errors.values()),
         "rides_completed": figures.rides_done,
+        "client_lag_p99_ms": round(_pct(figures.lag_ms, 0.99), 2),
         "broker_cpu": round(sum(cpu), 2),
         "broker_rss_mb": round(max(rss)),
     }
