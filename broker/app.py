@@ -19,6 +19,7 @@ from sqlalchemy import text
 
 from broker import errors
 from broker.auth.authenticator import Authenticator
+from broker.bridges.mqtt import MqttBridge
 from broker.config import Settings, adapter_options
 from broker.db import create_engine, create_read_engine, create_sessionmaker
 from broker.elevators.router import router as elevators_router
@@ -114,6 +115,14 @@ def create_app(
             await robot_api.start()
         await engine.start()
         engine.supervisor.spawn("token-usage", authenticator.run)
+        if settings.mqtt_bridge.url is not None:
+            bridge = MqttBridge(
+                settings.mqtt_bridge,
+                site=site.name,
+                bus=bus,
+                state=lambda: (engine.cars(), engine.live_rides()),
+            )
+            engine.supervisor.spawn("mqtt-bridge", bridge.run)
         if robot_api is not None:
             robot_api.serve()
         try:

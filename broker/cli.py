@@ -17,7 +17,13 @@ from site_model import CommandError
 
 # modules that define `register(subparsers)`; imported lazily so one broken part cannot
 # take the whole command line down
-_PARTS = ("broker.commands", "broker.demo", "elevator_adapters.cli", "robot_agent.cli")
+_PARTS = (
+    "broker.commands",
+    "broker.demo",
+    "broker.zenoh_router",
+    "elevator_adapters.cli",
+    "robot_agent.cli",
+)
 
 
 def build_parser() -> argparse.ArgumentParser:

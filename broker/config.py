@@ -167,6 +167,34 @@ class ZenohSettings(_Group):
     max_payload_bytes: int = Field(
         default=64 * 1024, ge=1024, le=16 * 1024 * 1024, description="a larger query is refused"
     )
+    config_file: Path | None = Field(
+        default=None,
+        description="a zenoh JSON5 configuration (TLS, ...) the session starts from; mode, "
+        "listen, connect and scouting are set over it from these settings",
+    )
+
+
+class MqttBridgeSettings(_Group):
+    """The MQTT state bridge for building systems (docs/mqtt-bridge.md)."""
+
+    url: str | None = Field(
+        default=None,
+        pattern=r"^mqtt://([^:@/\s]+(:[^@/\s]*)?@)?[^:/\s]+(:\d+)?/?$",
+        description="mqtt://[user[:password]@]host[:port] of the MQTT broker to publish the "
+        "cars' and rides' state on; default: no bridge",
+    )
+    prefix: str = Field(
+        default="fleet-broker", pattern=r"^[^#+\s]+$", description="topic prefix (no + or #)"
+    )
+    client_id: str | None = Field(
+        default=None, max_length=64, description="MQTT client id (default: a random one)"
+    )
+    keepalive_s: int = Field(default=10, ge=1, le=3600, description="MQTT keepalive")
+    terminal_retain_s: float = Field(
+        default=3600.0,
+        ge=0,
+        description="an ended ride's retained message is cleared this long after it ended",
+    )
 
 
 class Settings(BaseSettings):
@@ -184,6 +212,7 @@ class Settings(BaseSettings):
     emulator: EmulatorSettings = Field(default_factory=EmulatorSettings)
     events: EventSettings = Field(default_factory=EventSettings)
     zenoh: ZenohSettings = Field(default_factory=ZenohSettings)
+    mqtt_bridge: MqttBridgeSettings = Field(default_factory=MqttBridgeSettings)
 
 
 @lru_cache

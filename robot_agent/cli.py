@@ -57,6 +57,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     run.add_argument(
         "--connect", action="append", required=True, help="zenoh endpoint of the broker"
     )
+    run.add_argument(
+        "--zenoh-config", metavar="FILE", help="zenoh JSON5 configuration (e.g. TLS) to start from"
+    )
     run.add_argument("--mission", required=True, type=Path, help="mission file (YAML)")
     run.add_argument("--speedup", type=float, default=1.0, help="the emulator's speedup")
     run.add_argument("--seed", type=int, default=0)
@@ -159,7 +162,10 @@ def _agent_run(args: argparse.Namespace) -> int:
     setup = RobotSetup(args.robot, args.token, (mission,), seed=args.seed)
 
     async def run() -> str:
-        fleet = SimFleet(site, [setup], connect=args.connect, clock=Clock(speedup=args.speedup))
+        fleet = SimFleet(
+            site, [setup], connect=args.connect, clock=Clock(speedup=args.speedup),
+            zenoh_config=args.zenoh_config,
+        )  # fmt: skip
         try:
             await fleet.start()
             return (await fleet.run(args.duration)).line()

@@ -30,6 +30,7 @@ import json
 import logging
 from collections.abc import Callable
 from datetime import datetime
+from pathlib import Path
 from types import TracebackType
 from typing import Any, Generic, TypeVar
 
@@ -150,24 +151,29 @@ class BrokerLink:
         connect: list[str],
         robot_id: str,
         timeout_s: float = 10.0,
+        config_file: str | Path | None = None,
     ) -> BrokerLink:
         """A link through a zenoh client session to `connect` (the broker's or a router's
-        endpoints; multicast scouting off). `BrokerUnreachable` if none answers."""
+        endpoints; multicast scouting off). `config_file`: a zenoh JSON5 configuration the
+        session starts from, e.g. TLS with ``transport.link.tls.root_ca_certificate`` and
+        ``connect: ["tls/router.example:7447"]`` (docs/robot-api.md). `BrokerUnreachable` if
+        none answers."""
         check_id("robot_id", robot_id)
         check_id("site_name", site_name)
         if not connect:
             raise ValueError("connect: give the broker's (or a router's) zenoh endpoints")
         if not timeout_s > 0:
             raise ValueError(f"timeout_s must be > 0, not {timeout_s}")
-        config = {
+        overlay = {
             "mode": "client",
-            "connect": {"endpoints": list(connect)},
-            "scouting": {"multicast": {"enabled": False}},
+            "connect/endpoints": list(connect),
+            "scouting/multicast/enabled": False,
         }
         try:
-            session = await asyncio.to_thread(
-                zenoh.open, zenoh.Config.from_json5(json.dumps(config))
-            )
+            config = zenoh.Config.from_file(str(config_file)) if config_file else zenoh.Config()
+            for key, value in overlay.items():
+                config.insert_json5(key, json.dumps(value))
+            session = await asyncio.to_thread(zenoh.open, config)
         except zenoh.ZError as exc:
             reason = str(exc).split(" at /", 1)[0]
             raise BrokerUnreachable(f"no broker at {list(connect)}: {reason}") from exc

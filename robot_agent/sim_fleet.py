@@ -105,8 +105,10 @@ class SimFleet:
         bounds: Bounds | None = None,
         cache_dir: str | None = None,
         building: SimBuilding | None = None,
+        zenoh_config: str | None = None,
     ) -> None:
         self.site, self.setups, self.connect, self.clock = site, robots, connect, clock
+        self.zenoh_config = zenoh_config  # a zenoh JSON5 file the links start from (TLS)
         self.bounds = bounds or Bounds()
         self.building = building or SimBuilding(site, cache_dir=cache_dir)
         self.truths: dict[str, Truth] = {}
@@ -118,8 +120,9 @@ class SimFleet:
         await asyncio.to_thread(self.building.maps.prepare)
         for setup in self.setups:
             link = await BrokerLink.open(
-                self.site.name, setup.token, connect=self.connect, robot_id=setup.robot_id
-            )
+                self.site.name, setup.token, connect=self.connect, robot_id=setup.robot_id,
+                config_file=self.zenoh_config,
+            )  # fmt: skip
             body = SimRobot(setup.robot_id, self.building, self.truths, self.clock, seed=setup.seed)
             agent = Agent(setup.robot_id, link, body, self.clock, self.bounds)
             runner = MissionRunner(self.site, agent, body, self.clock)

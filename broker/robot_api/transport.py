@@ -38,22 +38,33 @@ class ZenohUnavailable(Exception):
 
 
 def open_session(settings: ZenohSettings) -> zenoh.Session:
-    config: dict[str, Any] = {
+    """The broker's session: `settings.config_file` (TLS and the like), if given, with the
+    mode, endpoints and scouting of the settings set over it."""
+    overlay: dict[str, Any] = {
         "mode": settings.mode,
-        "connect": {"endpoints": settings.connect},
-        "scouting": {"multicast": {"enabled": settings.multicast_scouting}},
+        "connect/endpoints": settings.connect,
+        "scouting/multicast/enabled": settings.multicast_scouting,
     }
     if settings.mode == "peer":
-        config["listen"] = {"endpoints": settings.listen}
+        overlay["listen/endpoints"] = settings.listen
     try:
-        return zenoh.open(zenoh.Config.from_json5(json.dumps(config)))
+        config = (
+            zenoh.Config.from_file(str(settings.config_file))
+            if settings.config_file is not None
+            else zenoh.Config()
+        )
+        for key, value in overlay.items():
+            config.insert_json5(key, json.dumps(value))
+        return zenoh.open(config)
     except zenoh.ZError as exc:
         where = f"listen {settings.listen}" if settings.mode == "peer" else ""
         where += f" connect {settings.connect}" if settings.connect else ""
+        where += f" config {settings.config_file}" if settings.config_file else ""
         reason = str(exc).split(" at /", 1)[0]  # without the Rust source locations
         raise ZenohUnavailable(
             f"cannot open the zenoh session ({settings.mode}, {where.strip()}): {reason}; "
-            "set BROKER_ZENOH__LISTEN / BROKER_ZENOH__CONNECT, or BROKER_ZENOH__ENABLED=false"
+            "set BROKER_ZENOH__LISTEN / BROKER_ZENOH__CONNECT / BROKER_ZENOH__CONFIG_FILE, "
+            "or BROKER_ZENOH__ENABLED=false"
         ) from exc
 
 

@@ -21,7 +21,14 @@ from fastapi import FastAPI
 
 from broker.app import create_app
 from broker.auth.service import create_credential, create_robot_credential
-from broker.config import DatabaseSettings, LeaseSettings, LiveSettings, Settings, ZenohSettings
+from broker.config import (
+    DatabaseSettings,
+    LeaseSettings,
+    LiveSettings,
+    MqttBridgeSettings,
+    Settings,
+    ZenohSettings,
+)
 from broker.db import create_engine, create_sessionmaker, upgrade_database
 from elevator_adapters.base import AdapterOptions
 from elevator_adapters.emulator.runner import Emulator
@@ -88,6 +95,7 @@ async def running_broker(
     clock: Clock | None = None,
     zenoh: ZenohSettings | None = None,
     zenoh_session: Any = None,
+    mqtt_bridge: MqttBridgeSettings | None = None,
 ) -> AsyncIterator[Broker]:
     """The broker; its robot API on zenoh only with `zenoh` (e.g. `zenoh_on_free_port()`),
     so that tests never collide on zenoh's default port."""
@@ -98,6 +106,7 @@ async def running_broker(
         leases=LeaseSettings(ttl_s=lease_ttl_s),
         live=live or LiveSettings(),
         zenoh=zenoh or ZenohSettings(enabled=False),
+        mqtt_bridge=mqtt_bridge or MqttBridgeSettings(),
     )
     clock = clock or Clock(speedup=speedup)
     app = create_app(
