@@ -14,8 +14,9 @@ from functools import lru_cache
 from pathlib import Path
 from typing import Annotated, Literal
 
-from pydantic import BaseModel, Field
+from pydantic import BaseModel, Field, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
+from sqlalchemy.engine import make_url
 
 from broker.core.config import DispatchConfig, Policy
 from broker.core.holds import HoldCaps
@@ -34,6 +35,10 @@ class DatabaseSettings(_Group):
     url: str = Field(
         default=f"sqlite+aiosqlite:///{DEFAULT_DATA_DIR / 'broker.db'}",
         description="SQLAlchemy async URL: sqlite+aiosqlite:///path or postgresql+asyncpg://...",
+    )
+    password_file: Path | None = Field(
+        default=None,
+        description="a file holding the database password (a compose secret), put into `url`",
     )
     echo: bool = False
     pool_size: int = Field(
@@ -55,6 +60,17 @@ class DatabaseSettings(_Group):
         description="how long a request waits for its change to be stored before it is "
         "answered 503 (the change is kept and stored once the database answers again)",
     )
+
+    @model_validator(mode="after")
+    def _password_from_file(self) -> DatabaseSettings:
+        if self.password_file is not None:
+            try:
+                password = self.password_file.read_text(encoding="utf-8").rstrip("\r\n")
+            except OSError as exc:
+                raise ValueError(f"cannot read the password file: {exc}") from None
+            url = make_url(self.url).set(password=password)
+            self.url = url.render_as_string(hide_password=False)
+        return self
 
 
 class LiveSettings(_Group):

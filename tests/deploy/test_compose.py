@@ -1,0 +1,92 @@
+"""docker-compose.yml and the Dockerfile: valid for ``docker-compose config``, and built the way
+docs/deploy.md says (healthchecks, pinned images, secrets out of the file, named volumes)."""
+
+from __future__ import annotations
+
+import os
+import re
+
+from sqlalchemy.engine import make_url
+
+from broker.config import Settings
+
+from .compose import ROOT, compose_config, service_env
+
+SECRET_NAME = re.compile(r"PASSWORD|SECRET|TOKEN|KEY", re.IGNORECASE)
+
+
+def test_the_compose_file_is_valid_and_every_service_is_checked() -> None:
+    services = compose_config("demo")["services"]
+    assert {n for n, s in services.items() if s.get("profiles")} == {"emulator", "robots"}
+    assert services["emulator"]["profiles"] == services["robots"]["profiles"] == ["demo"]
+    assert set(services) >= {
+        "postgres", "redis", "mosquitto", "zenoh-router", "migrate", "broker", "emulator", "robots"
+    }  # fmt: skip
+    for name, service in services.items():
+        if service.get("restart") == "no":  # a one-shot job: waited for, not health-checked
+            assert services["broker"]["depends_on"][name] == {
+                "condition": "service_completed_successfully"
+            }
+            continue
+        check = service.get("healthcheck", {})
+        assert check.get("test") and not check.get("disable"), f"{name} has no healthcheck"
+    depends = services["broker"]["depends_on"]
+    for name in ("redis", "mosquitto", "zenoh-router"):
+        assert depends[name] == {"condition": "service_healthy"}
+    assert services["migrate"]["depends_on"]["postgres"] == {"condition": "service_healthy"}
+
+
+def test_images_are_pinned_and_data_is_on_named_volumes() -> None:
+    config = compose_config("demo")
+    for name, service in config["services"].items():
+        image = service["image"]
+        assert re.search(r":\d+\.\d+", image), f"{name}: {image} is not pinned to a version"
+    volumes = set(config["volumes"])
+    mounts = {
+        name: {
+            str(v).split(":")[0] if isinstance(v, str) else v.get("source")
+            for v in s.get("volumes", [])
+        }
+        for name, s in config["services"].items()
+    }
+    assert "pgdata" in mounts["postgres"] and "redisdata" in mounts["redis"]
+    assert "mosquitto-data" in mounts["mosquitto"]
+    assert {"pgdata", "redisdata", "mosquitto-data"} <= volumes
+
+
+def test_no_secret_is_written_in_the_file() -> None:
+    config = compose_config("demo")
+    for name, service in config["services"].items():
+        for key, value in (service.get("environment") or {}).items():
+            if SECRET_NAME.search(key):
+                assert key.endswith("_FILE"), f"{name}: {key} holds a secret in the file"
+                assert str(value).startswith("/run/secrets/")
+            if "://" in str(value) and not str(value).startswith("["):
+                assert make_url(str(value)).password is None, f"{name}: {key} has a password"
+    assert set(config["secrets"]) == {"postgres_password", "zenoh_tls_cert", "zenoh_tls_key"}
+    ignored = (ROOT / "deploy/secrets/.gitignore").read_text().split()
+    assert ignored[:1] != [] and "*" in ignored
+
+
+def test_the_brokers_environment_is_valid_settings(monkeypatch) -> None:
+    env = service_env("broker")
+    assert env == service_env("migrate")
+    env.pop("BROKER_DATABASE__PASSWORD_FILE")  # a compose secret: only in the container
+    for key in [k for k in os.environ if k.startswith("BROKER_")]:
+        monkeypatch.delenv(key)
+    for key, value in env.items():
+        monkeypatch.setenv(key, value)
+    settings = Settings()
+    assert settings.zenoh.mode == "client" and settings.zenoh.connect
+    assert settings.mqtt_bridge.url is not None and settings.live.redis_url is not None
+
+
+def test_the_dockerfile_is_multi_stage_pinned_non_root_and_health_checked() -> None:
+    text = (ROOT / "Dockerfile").read_text()
+    assert re.search(r"^ARG PYTHON_IMAGE=python:3\.11\.\d+-slim-bookworm$", text, re.M)
+    assert len(re.findall(r"^FROM ", text, re.M)) == 2
+    assert "COPY --from=builder" in text
+    users = re.findall(r"^USER (\S+)$", text, re.M)
+    assert users and users[-1] not in ("root", "0")
+    assert re.search(r"^HEALTHCHECK ", text, re.M)
+    assert not re.search(r"(?i)(password|secret|token)\s*=", text)
