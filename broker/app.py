@@ -167,6 +167,10 @@ def create_app(
     return app
 
 
+# reported in /readyz without making the broker unready: rides go on without them
+_ADVISORY = frozenset({"outbox_refused", "task:mqtt-bridge"})
+
+
 async def _readiness(app: FastAPI) -> tuple[dict[str, object], int]:
     checks: dict[str, str] = {}
     try:
@@ -190,7 +194,7 @@ async def _readiness(app: FastAPI) -> tuple[dict[str, object], int]:
         checks["outbox"] = f"{engine.outbox.pending} rides not stored: {engine.outbox.last_error}"
     if engine.outbox.failed:
         checks["outbox_refused"] = f"{len(engine.outbox.failed)} rides refused by the database"
-    ready = all(v == "ok" for k, v in checks.items() if k != "outbox_refused")
+    ready = all(v == "ok" for k, v in checks.items() if k not in _ADVISORY)
     return {"status": "ready" if ready else "not ready", "checks": checks}, 200 if ready else 503
 
 

@@ -1,6 +1,7 @@
 """`elevator-broker`: the one command line of the project.
 
-Each part registers its own sub-commands: the broker here (``migrate``, ``serve``, ``token``),
+Each part registers its own sub-commands: the broker here (``migrate``, ``serve``, ``token``,
+and ``zenoh-router`` in `broker.zenoh_router`),
 the emulator in `elevator_adapters.cli` (``emulate``), the perception tools in `robot_agent.cli`
 (``maps``, ``evaluate``). A sub-command is a function taking the parsed namespace and returning
 the exit status; errors meant for the user are raised as `CommandError` and printed on stderr.

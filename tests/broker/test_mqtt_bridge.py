@@ -150,9 +150,13 @@ async def test_a_restarted_mosquitto_gets_the_whole_state_again(tmp_path) -> Non
     base = f"site/{SITE.name}"
     database_url = f"sqlite+aiosqlite:///{tmp_path / 'bridge.db'}"
 
-    async def ready(client, expected: bool) -> bool:
+    async def bridge_down(client) -> bool:
         answer = await client.get("/readyz")
-        return (answer.status_code == 200) is expected
+        return answer.status_code == 200 and "task:mqtt-bridge" in answer.json()["checks"]
+
+    async def bridge_up(client) -> bool:
+        answer = await client.get("/readyz")
+        return answer.status_code == 200 and "task:mqtt-bridge" not in answer.json()["checks"]
 
     async with (
         emulated_site(SITE) as (_, site),
@@ -161,9 +165,9 @@ async def test_a_restarted_mosquitto_gets_the_whole_state_again(tmp_path) -> Non
     ):
         async with own_mosquitto(tmp_path, port):
             assert len(await asub(port, f"{base}/#", count=3)) == 3
-        # Mosquitto gone: the bridge's task fails and is restarted with backoff; /readyz says so
-        await wait_for(lambda: ready(client, False), within_s=10)
-        assert "task:mqtt-bridge" in (await client.get("/readyz")).json()["checks"]
+        # Mosquitto gone: the bridge's task fails and is restarted with backoff; /readyz shows
+        # it, and the broker stays ready (rides do not need the bridge)
+        await wait_for(lambda: bridge_down(client), within_s=10)
         async with own_mosquitto(tmp_path, port):  # a fresh one: nothing retained
             present = await asub(port, f"{base}/#", count=3, wait_s=30)
             assert {m[2] for m in present} == {
@@ -171,7 +175,7 @@ async def test_a_restarted_mosquitto_gets_the_whole_state_again(tmp_path) -> Non
                 f"{base}/elevators/E1",
                 f"{base}/elevators/E2",
             }
-            await wait_for(lambda: ready(client, True), within_s=10)
+            await wait_for(lambda: bridge_up(client), within_s=10)
 
 
 async def test_a_killed_broker_leaves_offline_by_its_last_will(tmp_path, prefix) -> None:

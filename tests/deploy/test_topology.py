@@ -239,6 +239,8 @@ async def run_rides(stack: AsyncExitStack, topology: Topology) -> None:
         (ride,) = rides
         assert ride["state"] == "completed"
 
+    for name, process in [("broker", brokers[0]), ("router", topology.router.process)]:
+        print(f"{name}: resident memory {_rss_mib(process.pid):.0f} MiB")  # docs/deploy.md
     # the MQTT bridge holds the final state, retained
     (mqtt_ride,) = await asub(1883, f"{base}/rides/{ride['id']}", count=1)
     assert mqtt_ride[0] == "1" and json.loads(mqtt_ride[3])["state"] == "completed"
@@ -255,6 +257,11 @@ async def run_rides(stack: AsyncExitStack, topology: Topology) -> None:
         await (await asyncio.create_subprocess_exec(
             "mosquitto_pub", "-r", "-n", "-q", "1", "-t", f"{base}/{topic}"
         )).wait()  # fmt: skip
+
+
+def _rss_mib(pid: int) -> float:
+    status = Path(f"/proc/{pid}/status").read_text()
+    return int(status.split("VmRSS:", 1)[1].split()[0]) / 1024
 
 
 async def _has(mapping: dict[str, Truth], key: str) -> bool:
