@@ -21,15 +21,18 @@ from broker import errors
 from broker.auth.authenticator import Authenticator
 from broker.bridges.mqtt import MqttBridge
 from broker.config import Settings, adapter_options
+from broker.core.ride import Ride
 from broker.db import create_engine, create_read_engine, create_sessionmaker
 from broker.elevators.router import router as elevators_router
 from broker.engine import Engine
 from broker.events import EventBus
 from broker.live import LiveStore, MemoryStore, RedisStore
 from broker.rides.router import router as rides_router
+from broker.rides.service import active_rides
 from broker.robot_api.service import RobotApi
 from broker.robot_api.transport import ZenohApi, open_session
 from broker.robots.router import router as robots_router
+from broker.snapshots import CarSnapshot
 from broker.stream import router as events_router
 from elevator_adapters.base import ElevatorAdapter
 from elevator_adapters.factory import open_adapter
@@ -116,12 +119,12 @@ def create_app(
         await engine.start()
         engine.supervisor.spawn("token-usage", authenticator.run)
         if settings.mqtt_bridge.url is not None:
-            bridge = MqttBridge(
-                settings.mqtt_bridge,
-                site=site.name,
-                bus=bus,
-                state=lambda: (engine.cars(), engine.live_rides()),
-            )
+
+            async def bridge_state() -> tuple[list[CarSnapshot], list[Ride]]:
+                async with readers() as session:  # stored before their events are published
+                    return engine.cars(), await active_rides(session)
+
+            bridge = MqttBridge(settings.mqtt_bridge, site=site.name, bus=bus, state=bridge_state)
             engine.supervisor.spawn("mqtt-bridge", bridge.run)
         if robot_api is not None:
             robot_api.serve()

@@ -246,10 +246,6 @@ class Engine:
     def cars(self) -> list[CarSnapshot]:
         return [self._mirror.latest[c] for c in sorted(self._mirror.latest)]
 
-    def live_rides(self) -> list[Ride]:
-        """The rides not ended yet, in wall time."""
-        return [self._to_wall(r) for r in self.dispatcher.rides.values()]
-
     def queue(self, elevator_id: str) -> tuple[list[Stop], list[Ride], list[Ride]]:
         """The car's stop plan, its rides in plan order, and the rides waiting for a car that
         it could serve (in the order they will be considered)."""

@@ -10,7 +10,9 @@ Topics, under ``<prefix>/<site>``, every message retained and QoS 1::
                                      ``terminal_retain_s``
 
 `run` is one connection: it subscribes to the `EventBus` first, then publishes "online" and
-the whole current state (every car, every live ride), then each event in the bus's order. A
+the whole current state (every car; every ride not ended, as stored), then each event in the
+bus's order (a ride's events are published once it is stored, so the stored state is never
+behind the events that follow; one may repeat it). A
 lost connection raises `aiomqtt.MqttError`; the engine's supervisor runs it again with
 backoff, and the new connection publishes the whole state again, so a subscriber that comes
 back, or a Mosquitto that restarted without persistence, sees the present.
@@ -23,7 +25,7 @@ import contextlib
 import heapq
 import time
 import uuid
-from collections.abc import Callable, Coroutine
+from collections.abc import Awaitable, Callable, Coroutine
 from typing import Any
 from urllib.parse import unquote, urlsplit
 
@@ -50,7 +52,7 @@ class MqttBridge:
         *,
         site: str,
         bus: EventBus,
-        state: Callable[[], tuple[list[CarSnapshot], list[Ride]]],
+        state: Callable[[], Awaitable[tuple[list[CarSnapshot], list[Ride]]]],
     ) -> None:
         if settings.url is None:
             raise ValueError("the MQTT bridge needs BROKER_MQTT_BRIDGE__URL")
@@ -97,7 +99,7 @@ class MqttBridge:
 
     async def _publish_all(self, client: aiomqtt.Client, subscription: Subscription) -> None:
         await client.publish(self.status_topic, ONLINE, qos=QOS, retain=True)
-        cars, rides = self._state()
+        cars, rides = await self._state()
         for car in cars:
             await self._car(client, car)
         for ride in rides:

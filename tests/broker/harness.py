@@ -48,6 +48,17 @@ def free_port() -> int:
         return int(s.getsockname()[1])
 
 
+async def port_open(port: int) -> bool:
+    """Something accepts TCP connections on this loopback port."""
+    try:
+        _, writer = await asyncio.open_connection("127.0.0.1", port)
+    except OSError:
+        return False
+    writer.close()
+    await writer.wait_closed()
+    return True
+
+
 def zenoh_on_free_port() -> ZenohSettings:
     """The robot API as an embedded peer on a free loopback port (multicast scouting off)."""
     return ZenohSettings(listen=[f"tcp/127.0.0.1:{free_port()}"])

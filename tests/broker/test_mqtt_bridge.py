@@ -21,7 +21,7 @@ import pytest
 from broker.config import MqttBridgeSettings
 from site_model import load_site
 
-from .harness import emulated_site, free_port, make_token, running_broker, wait_for
+from .harness import emulated_site, free_port, make_token, port_open, running_broker, wait_for
 
 pytestmark = pytest.mark.mqtt
 
@@ -126,22 +126,12 @@ async def own_mosquitto(tmp_path: Path, port: int) -> AsyncIterator[asyncio.subp
         "mosquitto", "-c", str(config), stderr=asyncio.subprocess.DEVNULL
     )
     try:
-        await wait_for(lambda: _port_open(port), within_s=10)
+        await wait_for(lambda: port_open(port), within_s=10)
         yield process
     finally:
         if process.returncode is None:
             process.terminate()
             await process.wait()
-
-
-async def _port_open(port: int) -> bool:
-    try:
-        _, writer = await asyncio.open_connection("127.0.0.1", port)
-    except OSError:
-        return False
-    writer.close()
-    await writer.wait_closed()
-    return True
 
 
 async def test_a_restarted_mosquitto_gets_the_whole_state_again(tmp_path) -> None:

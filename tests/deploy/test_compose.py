@@ -6,9 +6,11 @@ from __future__ import annotations
 import os
 import re
 
+import pytest
+from pydantic import ValidationError
 from sqlalchemy.engine import make_url
 
-from broker.config import Settings
+from broker.config import DatabaseSettings, Settings
 
 from .compose import ROOT, compose_config, service_env
 
@@ -90,3 +92,15 @@ def test_the_dockerfile_is_multi_stage_pinned_non_root_and_health_checked() -> N
     assert users and users[-1] not in ("root", "0")
     assert re.search(r"^HEALTHCHECK ", text, re.M)
     assert not re.search(r"(?i)(password|secret|token)\s*=", text)
+
+
+def test_the_database_password_comes_from_its_secret_file(tmp_path) -> None:
+    secret = tmp_path / "postgres_password"
+    secret.write_text("p@ss:w/rd\n")  # as `openssl rand` or an editor leaves it
+    database = DatabaseSettings(
+        url="postgresql+asyncpg://broker@postgres:5432/broker", password_file=secret
+    )
+    url = make_url(database.url)
+    assert (url.username, url.password, url.host) == ("broker", "p@ss:w/rd", "postgres")
+    with pytest.raises(ValidationError, match="cannot read the password file"):
+        DatabaseSettings(url=database.url, password_file=tmp_path / "missing")

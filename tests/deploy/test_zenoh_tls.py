@@ -12,6 +12,7 @@ from pathlib import Path
 import pytest
 import zenoh
 
+from broker.cli import main
 from broker.config import ZenohSettings
 from robot_agent.link import BrokerLink, BrokerUnreachable
 from site_model import keys, load_site
@@ -113,3 +114,11 @@ async def test_plain_tcp_and_an_untrusted_certificate_are_refused(tmp_path) -> N
             config_file=client_tls_config(tmp_path, router.ca),
         )  # fmt: skip
         await link.aclose()
+
+
+def test_the_router_command_says_what_is_wrong(tmp_path, capsys) -> None:
+    assert main(["zenoh-router", "--config", str(tmp_path / "missing.json5")]) == 2
+    assert "cannot start the zenoh router from" in capsys.readouterr().err
+    config = ROOT / "deploy/zenoh/router.json5"
+    assert main(["zenoh-router", "--config", str(config), "--set", "listen"]) == 2
+    assert "--set takes KEY=JSON5, not 'listen'" in capsys.readouterr().err

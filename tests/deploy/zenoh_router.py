@@ -12,7 +12,7 @@ from contextlib import asynccontextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
-from tests.broker.harness import free_port, wait_for
+from tests.broker.harness import free_port, port_open, wait_for
 
 from .compose import ROOT
 
@@ -60,16 +60,6 @@ class Router:
     process: asyncio.subprocess.Process
 
 
-async def _tcp_open(port: int) -> bool:
-    try:
-        _, writer = await asyncio.open_connection("127.0.0.1", port)
-    except OSError:
-        return False
-    writer.close()
-    await writer.wait_closed()
-    return True
-
-
 @asynccontextmanager
 async def running_router(folder: Path) -> AsyncIterator[Router]:
     ca = make_ca(folder / "site-ca", "test site CA")
@@ -84,7 +74,7 @@ async def running_router(folder: Path) -> AsyncIterator[Router]:
         stderr=asyncio.subprocess.DEVNULL,
     )  # fmt: skip
     try:
-        await wait_for(lambda: _tcp_open(tcp_port), within_s=30)
+        await wait_for(lambda: port_open(tcp_port), within_s=30)
         yield Router(f"tls/localhost:{tls_port}", f"tcp/127.0.0.1:{tcp_port}", ca, process)
     finally:
         if process.returncode is None:
