@@ -7,7 +7,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/secrets"
 umask 077
-host=${1:-$(hostname -f)}
+host=${1:-$(hostname -f 2>/dev/null || hostname)}
 [ -s postgres_password ] || openssl rand -hex 24 > postgres_password
 if [ ! -s zenoh_tls_cert ]; then
   [ -s site-ca.pem ] || openssl req -x509 -newkey rsa:3072 -nodes -days 3650 \
@@ -20,6 +20,6 @@ if [ ! -s zenoh_tls_cert ]; then
   rm -f router.csr router.ext
 fi
 # read inside the containers by their unprivileged users: the files readable, the folder not
-chmod 0644 postgres_password zenoh_tls_cert zenoh_tls_key
+chmod 0644 postgres_password zenoh_tls_cert zenoh_tls_key site-ca.pem
 chmod 0700 .
 echo "secrets in $(pwd): postgres_password, zenoh_tls_cert, zenoh_tls_key; robots trust site-ca.pem" >&2

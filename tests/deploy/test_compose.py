@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import os
 import re
+import shutil
+import subprocess
 
 import pytest
 from pydantic import ValidationError
@@ -104,3 +106,26 @@ def test_the_database_password_comes_from_its_secret_file(tmp_path) -> None:
     assert (url.username, url.password, url.host) == ("broker", "p@ss:w/rd", "postgres")
     with pytest.raises(ValidationError, match="cannot read the password file"):
         DatabaseSettings(url=database.url, password_file=tmp_path / "missing")
+
+
+def test_make_secrets_makes_what_the_compose_file_reads_and_keeps_it(tmp_path) -> None:
+    script = tmp_path / "deploy/make-secrets.sh"
+    script.parent.mkdir()
+    shutil.copy(ROOT / "deploy/make-secrets.sh", script)
+    secrets = tmp_path / "deploy/secrets"
+    secrets.mkdir()
+    subprocess.run(["bash", str(script), "router.site.example"], check=True, capture_output=True)
+    made = {p.name: p.read_bytes() for p in secrets.iterdir()}
+    assert set(compose_config()["secrets"]) <= set(made)
+    verified = subprocess.run(
+        ["openssl", "verify", "-CAfile", "site-ca.pem", "zenoh_tls_cert"],
+        cwd=secrets, capture_output=True, text=True,
+    )  # fmt: skip
+    assert verified.returncode == 0, verified.stderr
+    names = subprocess.run(
+        ["openssl", "x509", "-in", "zenoh_tls_cert", "-noout", "-ext", "subjectAltName"],
+        cwd=secrets, capture_output=True, text=True, check=True,
+    ).stdout  # fmt: skip
+    assert "DNS:router.site.example" in names and "DNS:zenoh-router" in names
+    subprocess.run(["bash", str(script)], check=True, capture_output=True)
+    assert {p.name: p.read_bytes() for p in secrets.iterdir()} == made  # kept, not remade

@@ -179,8 +179,9 @@ async def run_rides(stack: AsyncExitStack, topology: Topology) -> None:
         topology.process("migrate", topology.command("migrate"), env)
     )
     assert await migrate.wait() == 0  # the brokers start after it succeeded, as in compose
-    emulator_command = topology.command("emulator", **{"1": "0"})  # no people: a short test
-    assert emulator_command[:2] == ["emulate", "--site"] and "--people-rate" in emulator_command
+    emulator_command = topology.command("emulator")
+    assert emulator_command[:2] == ["emulate", "--site"]
+    emulator_command[emulator_command.index("--people-rate") + 1] = "0"  # a short, sure ride
     await stack.enter_async_context(topology.process("emulator", emulator_command, {}))
     urls: list[str] = []
     brokers = []
