@@ -33,7 +33,7 @@ def register(subparsers: Any) -> None:
     parser.add_argument("--config", required=True, type=Path, help="zenoh JSON5 configuration")
     parser.add_argument(
         "--set", action="append", default=[], metavar="KEY=JSON5", dest="overrides",
-        help="change one key of the configuration, e.g. 'listen/endpoints=[\"tcp/[::]:7447\"]'",
+        help="change one key of the configuration, e.g. 'listen/endpoints=[\"tcp/0.0.0.0:7447\"]'",
     )  # fmt: skip
     parser.set_defaults(func=_run)
 
