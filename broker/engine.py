@@ -23,7 +23,6 @@ import asyncio
 import logging
 import uuid
 from collections.abc import Callable, Mapping
-from dataclasses import replace
 from datetime import timedelta
 from functools import partial
 from typing import TypeVar
@@ -47,7 +46,7 @@ from broker.core.effects import (
 from broker.core.errors import IllegalTransition, RequestConflict, UnknownElevator, UnknownRide
 from broker.core.inputs import Health, Observation, Progress
 from broker.core.planner import Stop
-from broker.core.ride import Ride, RideState
+from broker.core.ride import Ride, RideState, shift_times
 from broker.db import utcnow
 from broker.elevators.service import load_modes
 from broker.events import EventBus
@@ -64,7 +63,7 @@ from site_model import Site
 log = logging.getLogger(__name__)
 
 T = TypeVar("T")
-HEARTBEAT_WRITE_EVERY = timedelta(seconds=30)  # a robot's last heartbeat in the database
+BEAT_EVERY = timedelta(seconds=30)  # a robot's last heartbeat in the database
 Input = Callable[[float], tuple[T, list[Effect]]]
 
 
@@ -103,9 +102,7 @@ class Engine:
         self._models = ModelSaver(sessionmaker, clock)  # the cars' learnt models (issue 8)
         robots: Table = RobotRow.__table__  # type: ignore[assignment]
         # each robot's last heartbeat, bookkeeping (the lease is in memory): written in batches
-        self.heartbeats = Stamps(
-            robots, "last_heartbeat_at", sessionmaker, resolution=HEARTBEAT_WRITE_EVERY
-        )
+        self.heartbeats = Stamps(robots, "last_heartbeat_at", sessionmaker, resolution=BEAT_EVERY)
         self.started = False
 
     # ------------------------------------------------------------------ life
@@ -342,14 +339,8 @@ class Engine:
         return car_snapshot(car, adapter=self._adapter_types[car_id], riders=riders)
 
     def _live_request(self, robot_id: str, client_request_id: str) -> Ride | None:
-        return next(
-            (
-                r
-                for r in self.dispatcher.rides.values()
-                if r.robot_id == robot_id and r.client_request_id == client_request_id
-            ),
-            None,
-        )
+        key, rides = (robot_id, client_request_id), self.dispatcher.rides.values()
+        return next((r for r in rides if (r.robot_id, r.client_request_id) == key), None)
 
     def _latest(self, ride_id: str, changed: list[Ride]) -> Ride:
         """The ride as it stands after a step: live, or its last change (it just ended)."""
@@ -374,10 +365,10 @@ class Engine:
         raise IllegalTransition(ride_id=ride.id, state=ride.state, event=action)
 
     def _to_wall(self, ride: Ride) -> Ride:
-        return _shift(ride, self.clock.to_wall)
+        return shift_times(ride, self.clock.to_wall)
 
     def _from_wall(self, ride: Ride) -> Ride:
-        return _shift(ride, self.clock.from_wall)
+        return shift_times(ride, self.clock.from_wall)
 
     # ------------------------------------------------------------------ background
 
@@ -402,12 +393,3 @@ class Engine:
                 ),
             )
         )
-
-
-def _shift(ride: Ride, convert: Callable[[float], float]) -> Ride:
-    """The ride with its times converted (control time <-> wall time)."""
-    return replace(
-        ride,
-        requested_at=convert(ride.requested_at),
-        history=tuple(replace(t, at=convert(t.at)) for t in ride.history),
-    )

@@ -12,6 +12,7 @@ stored in the database is always enough to know where a ride stands.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from enum import StrEnum
 from types import MappingProxyType
@@ -161,6 +162,15 @@ def new_ride(
         target=destination,
         robot_at_hall=robot_at_hall,
         history=(first,),
+    )
+
+
+def shift_times(ride: Ride, convert: Callable[[float], float]) -> Ride:
+    """The ride with its times converted (control time <-> wall time)."""
+    return replace(
+        ride,
+        requested_at=convert(ride.requested_at),
+        history=tuple(replace(t, at=convert(t.at)) for t in ride.history),
     )
 
 

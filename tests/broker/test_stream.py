@@ -210,11 +210,12 @@ async def test_a_reconnecting_reader_gets_every_event_after_its_last_once(
             await publisher
         try:
             assert await _connected(again) == start + 120
-            after = await again.events_until(bus.last_id)
+            last = bus.last_id  # (the cars' own events may go on: read up to here)
+            after = await again.events_until(last)
         finally:
             again.close()
     ids = [b.id for b in before + after]
-    assert ids == list(range(start + 1, bus.last_id + 1))  # no gap, no duplicate
+    assert ids == list(range(start + 1, last + 1))  # no gap, no duplicate
     assert {b.event for b in before + after} == {"elevator"}
 
 
