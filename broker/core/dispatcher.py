@@ -89,17 +89,9 @@ class Dispatcher:
     # ------------------------------------------------------------------ inputs
 
     def request(
-        self,
-        *,
-        robot_id: str,
-        client_request_id: str,
-        origin: str,
-        destination: str,
-        footprint_m2: float,
-        priority: int,
-        at_hall: bool,
-        now: float,
-    ) -> tuple[Ride, list[Effect]]:
+        self, *, robot_id: str, client_request_id: str, origin: str, destination: str,
+        footprint_m2: float, priority: int, at_hall: bool, now: float,
+    ) -> tuple[Ride, list[Effect]]:  # fmt: skip
         """Ask for a ride. Sending the same client request id again returns the same ride."""
         existing = self._fleet.by_request.get((robot_id, client_request_id))
         if existing is not None:
@@ -228,6 +220,15 @@ class Dispatcher:
                 car.estimator.observe(Displacement(value))
         stops.drive(t)
         return t.out
+
+    def release_holds(
+        self, *, elevator_id: str, actor: str, now: float
+    ) -> tuple[list[str], list[Effect]]:
+        """An operator lets the car's door go (`modes.release_holds`): whose holds ended."""
+        t = self._turn(now)
+        released = modes.release_holds(t, self._car(elevator_id), actor=actor)
+        self._settle(t)
+        return released, t.out
 
     def adapter_state(
         self,

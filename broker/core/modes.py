@@ -75,3 +75,15 @@ def nearest_ahead(car: Car) -> str:
     if i == k:
         return here
     return order[i + (1 if k > i else -1)]
+
+
+def release_holds(t: Turn, car: Car, *, actor: str) -> list[str]:
+    """An operator lets the door go: every hold at the car's stop ends now, as if it had run
+    out (a robot that has not entered loses its ride; one getting out keeps it, no longer
+    held: the car waits at the stop for it). Returns the rides whose hold ended."""
+    released = sorted(car.holds.grants)
+    for ride_id in released:
+        car.holds.grants[ride_id] = t.now
+    stops.expire_holds(t, car, cause=f"{actor} released the door hold", actor=actor)
+    t.car_changed(car)
+    return released

@@ -173,8 +173,14 @@ def renew_hold(t: Turn, ride: Ride) -> None:
         car.holds.request(ride.id, t.now)
 
 
-def expire_holds(t: Turn, car: Car) -> None:
-    """Holds run out: a robot that did not enter in time loses its ride."""
+def expire_holds(
+    t: Turn,
+    car: Car,
+    *,
+    cause: str = "the robot did not enter before its door hold ran out",
+    actor: str = "broker",
+) -> None:
+    """Holds run out: a robot that did not enter in time loses its ride (with `cause`)."""
     if car.phase is not Phase.at_stop or not car.plan:
         return
     car.holds.expire(t.now)
@@ -185,9 +191,7 @@ def expire_holds(t: Turn, car: Car) -> None:
             and ride.state is RideState.boarding
             and ride_id not in car.holds.grants
         ):
-            t.end(
-                ride, RideEvent.fail, cause="the robot did not enter before its door hold ran out"
-            )
+            t.end(ride, RideEvent.fail, actor=actor, cause=cause)
     if not car.holds.held(t.now):
         release(t, car)
     finish_stop_if_done(t, car)

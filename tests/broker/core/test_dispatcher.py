@@ -379,3 +379,42 @@ def test_fire_on_every_car_fails_the_rides_still_waiting() -> None:
     failed = [e.ride for e in effects if isinstance(e, RideChanged) and e.ride.id == waiting.id]
     assert failed[-1].state is RideState.failed
     assert "no new rides start" in (failed[-1].failure_reason or "")
+
+
+def test_an_operator_releasing_the_holds_lets_the_door_go_and_fails_who_has_not_entered(
+    paper_site,
+) -> None:
+    d = make_dispatcher(paper_site)
+    ride, _ = request(d)
+    d.observe(ride_id=ride.id, robot_id="rb1", observation=Observation.door_opening, now=3.0)
+    assert d.cars["E1"].door_held
+    released, effects = d.release_holds(elevator_id="E1", actor="operator:ann", now=4.0)
+    assert released == [ride.id]
+    assert ReleaseDoor("E1") in commands(effects)
+    assert not d.cars["E1"].door_held
+    failed = [e.ride for e in effects if isinstance(e, RideChanged)][-1]
+    assert failed.state is RideState.failed
+    assert failed.failure_reason == "operator:ann released the door hold"
+    assert failed.history[-1].actor == "operator:ann"
+    again, effects = d.release_holds(elevator_id="E1", actor="operator:ann", now=5.0)
+    assert again == []
+    assert not commands(effects)
+
+
+def test_a_robot_getting_out_keeps_its_ride_when_an_operator_releases_the_door(paper_site) -> None:
+    d = make_dispatcher(paper_site)
+    ride, _ = request(d)
+    d.observe(ride_id=ride.id, robot_id="rb1", observation=Observation.door_opening, now=3.0)
+    d.progress(ride_id=ride.id, robot_id="rb1", progress=Progress.entered, now=4.0)
+    d.observe(ride_id=ride.id, robot_id="rb1", observation=Observation.door_closed, now=5.0)
+    d.observe(
+        ride_id=ride.id, robot_id="rb1", observation=Observation.displacement, value=-7.0, now=14.0
+    )
+    d.observe(ride_id=ride.id, robot_id="rb1", observation=Observation.door_opening, now=15.0)
+    assert d.rides[ride.id].state is RideState.alighting
+    released, effects = d.release_holds(elevator_id="E1", actor="operator:ann", now=16.0)
+    assert released == [ride.id]
+    assert ReleaseDoor("E1") in commands(effects)
+    assert d.rides[ride.id].state is RideState.alighting
+    d.heartbeat(robot_id="rb1", now=17.0)
+    assert not d.cars["E1"].holds.grants  # a heartbeat does not take the hold back
