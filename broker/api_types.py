@@ -27,6 +27,7 @@ __all__ = [
     "ElevatorIdQuery",
     "Floor",
     "MaxOffset",
+    "Printable",
     "Reason",
     "RideIdPath",
     "RobotId",

@@ -227,6 +227,12 @@ class Engine:
         )
         return self.car(elevator_id)
 
+    async def release_holds(self, *, elevator_id: str, actor: str) -> tuple[list[str], CarSnapshot]:
+        """An operator ends every door hold at the car's stop: whose holds ended, the car."""
+        release = partial(self.dispatcher.release_holds, elevator_id=elevator_id, actor=actor)
+        released, _ = await self._durable_step(lambda now: release(now=now))
+        return released, self.car(elevator_id)
+
     # ------------------------------------------------------------------ reads
 
     async def ride(self, ride_id: str) -> Ride | None:
@@ -319,23 +325,16 @@ class Engine:
         return changed
 
     def _snapshot(self, car_id: str) -> CarSnapshot:
-        car = self.dispatcher.cars[car_id]
-        riders = [
-            r.id
-            for r in self.dispatcher.rides.values()
-            if r.elevator_id == car_id and r.state.robot_in_car
-        ]
-        return car_snapshot(car, adapter=self._adapter_types[car_id], riders=riders)
+        car, live = self.dispatcher.cars[car_id], self.dispatcher.rides.values()
+        riders = [r.id for r in live if r.elevator_id == car_id and r.state.robot_in_car]
+        return car_snapshot(
+            car, adapter=self._adapter_types[car_id], riders=riders, to_wall=self.clock.to_wall
+        )
 
     def _live_request(self, robot_id: str, client_request_id: str) -> Ride | None:
-        return next(
-            (
-                r
-                for r in self.dispatcher.rides.values()
-                if r.robot_id == robot_id and r.client_request_id == client_request_id
-            ),
-            None,
-        )
+        live = self.dispatcher.rides.values()
+        key = (robot_id, client_request_id)
+        return next((r for r in live if (r.robot_id, r.client_request_id) == key), None)
 
     def _latest(self, ride_id: str, changed: list[Ride]) -> Ride:
         """The ride as it stands after a step: live, or its last change (it just ended)."""

@@ -6,6 +6,7 @@ JSON for other processes. Plain data: no HTTP schema, no I/O.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from typing import Any
 
@@ -33,6 +34,12 @@ class StopSnapshot:
 
 
 @dataclass(frozen=True, slots=True)
+class HoldSnapshot:
+    ride_id: str
+    expires_at: float  # Unix time: the hold ends then unless renewed (never past the stop's cap)
+
+
+@dataclass(frozen=True, slots=True)
 class CarSnapshot:
     id: str
     floors: list[str]
@@ -47,6 +54,7 @@ class CarSnapshot:
     pressed_floors: list[str]
     motion: str
     holders: list[str]
+    holds: list[HoldSnapshot]
     floor: FloorSnapshot
     capacity: CapacitySnapshot
     riders: list[str]
@@ -56,7 +64,10 @@ class CarSnapshot:
         return asdict(self)
 
 
-def car_snapshot(car: Car, *, adapter: str, riders: list[str]) -> CarSnapshot:
+def car_snapshot(
+    car: Car, *, adapter: str, riders: list[str], to_wall: Callable[[float], float]
+) -> CarSnapshot:
+    """The car as it is now; `to_wall` turns the dispatcher's times into Unix time."""
     estimate = car.floor
     return CarSnapshot(
         id=car.id,
@@ -72,6 +83,7 @@ def car_snapshot(car: Car, *, adapter: str, riders: list[str]) -> CarSnapshot:
         pressed_floors=sorted(car.asked),
         motion=str(car.motion),
         holders=sorted(car.holds.grants),
+        holds=[HoldSnapshot(r, to_wall(until)) for r, until in sorted(car.holds.grants.items())],
         floor=FloorSnapshot(estimate.value, round(estimate.confidence, 4), estimate.source),
         capacity=CapacitySnapshot(car.spec.robots, car.spec.area_m2),
         riders=riders,

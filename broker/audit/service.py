@@ -1,9 +1,11 @@
-"""Writing the audit log. Reading it is a plain query on `AuditRow`, newest first."""
+"""Writing the audit log (`record`) and reading it (`entries`, newest first)."""
 
 from __future__ import annotations
 
+from datetime import datetime
 from typing import Any
 
+from sqlalchemy import select
 from sqlalchemy.ext.asyncio import AsyncSession
 
 from broker.audit.models import AuditRow
@@ -25,3 +27,31 @@ async def record(
     session.add(row)
     await session.flush()
     return row
+
+
+async def entries(
+    session: AsyncSession,
+    *,
+    actor: str | None = None,
+    action: str | None = None,
+    target: str | None = None,
+    since: datetime | None = None,
+    until: datetime | None = None,
+    limit: int = 100,
+    offset: int = 0,
+) -> list[AuditRow]:
+    """Audit entries, newest first (then by id, newest first); each filter an exact match,
+    `since` inclusive, `until` exclusive."""
+    query = select(AuditRow).order_by(AuditRow.at.desc(), AuditRow.id.desc())
+    for column, value in (
+        (AuditRow.actor, actor),
+        (AuditRow.action, action),
+        (AuditRow.target, target),
+    ):
+        if value is not None:
+            query = query.where(column == value)
+    if since is not None:
+        query = query.where(AuditRow.at >= since)
+    if until is not None:
+        query = query.where(AuditRow.at < until)
+    return list(await session.scalars(query.limit(limit).offset(offset)))

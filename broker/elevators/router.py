@@ -11,7 +11,7 @@ from broker.api_types import ElevatorIdPath
 from broker.auth.dependencies import get_session, require_operator, require_robot_or_operator
 from broker.auth.service import Principal
 from broker.elevators.schemas import ElevatorOut, ModeIn, QueueOut, StopOut
-from broker.elevators.service import save_mode
+from broker.elevators.service import release_holds, save_mode
 from broker.engine import Engine
 from broker.errors import ERROR_RESPONSES
 from broker.rides.schemas import RideOut
@@ -69,5 +69,19 @@ async def set_mode(
     await session.close()
     view = await engine.set_mode(
         elevator_id=elevator_id, mode=body.mode, reason=body.reason, actor=actor
+    )
+    return ElevatorOut.of(view)
+
+
+@router.post("/{elevator_id}/holds/release", response_model=ElevatorOut)
+async def release_door_holds(
+    elevator_id: ElevatorIdPath,
+    session: Session,
+    engine: Broker,
+    principal: Annotated[Principal, Depends(require_operator("operator"))],
+) -> ElevatorOut:
+    engine.car(elevator_id)  # 404 for an unknown car
+    view = await release_holds(
+        engine, session, elevator_id=elevator_id, actor=f"operator:{principal.subject}"
     )
     return ElevatorOut.of(view)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from datetime import datetime
+
 from pydantic import BaseModel, ConfigDict, Field
 
 from broker.api_types import Reason
@@ -34,6 +36,14 @@ class StopOut(BaseModel):
     dropoffs: list[str]
 
 
+class HoldOut(BaseModel):
+    ride_id: str
+    expires_at: datetime = Field(
+        description="when the hold ends unless the robot's heartbeat renews it (never past "
+        "the stop's cap)"
+    )
+
+
 class ElevatorOut(BaseModel):
     id: str
     floors: list[str]
@@ -53,6 +63,7 @@ class ElevatorOut(BaseModel):
         "floor) or unknown"
     )
     holders: list[str] = Field(description="rides holding the door now")
+    holds: list[HoldOut] = Field(description="each holder's hold and when it ends")
     floor: FloorEstimateOut
     capacity: CapacityOut
     riders: list[str]

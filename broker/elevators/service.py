@@ -6,10 +6,14 @@ from __future__ import annotations
 from collections.abc import Mapping
 from dataclasses import dataclass
 from datetime import datetime
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from sqlalchemy import select
 from sqlalchemy.ext.asyncio import AsyncSession
+
+if TYPE_CHECKING:
+    from broker.engine import Engine
+    from broker.snapshots import CarSnapshot
 
 from broker.audit.service import record
 from broker.core.car import Mode
@@ -33,6 +37,23 @@ async def save_mode(
         target=elevator_id,
         detail={"from": previous, "to": mode.value, "reason": reason},
     )
+
+
+async def release_holds(
+    engine: Engine, session: AsyncSession, *, elevator_id: str, actor: str
+) -> CarSnapshot:
+    """End every door hold at the car's stop (`Engine.release_holds`), and write who did it
+    and whose holds ended in the audit log (committed). The car after."""
+    released, view = await engine.release_holds(elevator_id=elevator_id, actor=actor)
+    await record(
+        session,
+        actor=actor,
+        action="elevator.release_holds",
+        target=elevator_id,
+        detail={"rides": released},
+    )
+    await session.commit()
+    return view
 
 
 async def load_modes(

@@ -9,8 +9,9 @@ the engine (a ride that has ended: `IllegalTransition`).
 
 from __future__ import annotations
 
-from sqlalchemy.ext.asyncio import AsyncSession
+from sqlalchemy.ext.asyncio import AsyncSession, async_sessionmaker
 
+from broker.audit.service import record
 from broker.auth.exceptions import Forbidden
 from broker.auth.service import Principal, authorize_robot
 from broker.core.ride import Ride
@@ -55,12 +56,26 @@ async def read(engine: Engine, principal: Principal, ride_id: str) -> Ride:
     return ride
 
 
-async def cancel(engine: Engine, principal: Principal, ride_id: str, body: CancelIn) -> Ride:
+async def cancel(
+    engine: Engine,
+    writer: async_sessionmaker[AsyncSession],
+    principal: Principal,
+    ride_id: str,
+    body: CancelIn,
+) -> Ride:
+    """Cancel the ride; an operator's cancel is written to the audit log too (with `writer`,
+    once the engine has cancelled: the ride's history has it in any case)."""
     await read(engine, principal, ride_id)
     if not principal.is_robot and not principal.allows("operator"):
         raise Forbidden("role 'operator' or higher needed")
     actor = f"{principal.kind}:{principal.subject}"
-    return await engine.cancel(ride_id=ride_id, actor=actor, reason=body.reason)
+    ride = await engine.cancel(ride_id=ride_id, actor=actor, reason=body.reason)
+    if not principal.is_robot:
+        async with writer() as session:
+            detail = {"reason": body.reason, "robot_id": ride.robot_id}
+            await record(session, actor=actor, action="ride.cancel", target=ride_id, detail=detail)
+            await session.commit()
+    return ride
 
 
 async def progress(engine: Engine, principal: Principal, ride_id: str, body: ProgressIn) -> Ride:

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 from typing import Annotated
 
-from fastapi import APIRouter, Depends, Query, Response, status
+from fastapi import APIRouter, Depends, Query, Request, Response, status
+from pydantic import AwareDatetime
 from sqlalchemy.ext.asyncio import AsyncSession
 
 from broker.api_types import ElevatorIdQuery, MaxOffset, RideIdPath, RobotIdQuery
@@ -43,6 +44,8 @@ async def list_rides(
     elevator_id: ElevatorIdQuery = None,
     state: Annotated[list[RideState] | None, Query(max_length=len(RideState))] = None,
     active: bool | None = None,
+    since: Annotated[AwareDatetime | None, Query(description="requested at or after")] = None,
+    until: Annotated[AwareDatetime | None, Query(description="requested before")] = None,
     limit: Annotated[int, Query(ge=1, le=1000)] = 100,
     offset: Annotated[int, Query(ge=0, le=MaxOffset)] = 0,
 ) -> list[RideOut]:
@@ -55,6 +58,8 @@ async def list_rides(
         elevator_id=elevator_id,
         states=state or (),
         active=active,
+        since=since,
+        until=until,
         limit=limit,
         offset=offset,
     )
@@ -68,9 +73,10 @@ async def get_ride(ride_id: RideIdPath, engine: Broker, principal: Viewer) -> Ri
 
 @router.post("/{ride_id}/cancel", response_model=RideOut)
 async def cancel_ride(
-    ride_id: RideIdPath, body: CancelIn, engine: Broker, principal: Viewer
+    ride_id: RideIdPath, body: CancelIn, request: Request, engine: Broker, principal: Viewer
 ) -> RideOut:
-    return RideOut.of(await actions.cancel(engine, principal, ride_id, body))
+    writer = request.app.state.sessionmaker
+    return RideOut.of(await actions.cancel(engine, writer, principal, ride_id, body))
 
 
 @router.post("/{ride_id}/progress", response_model=RideOut)

@@ -6,6 +6,7 @@ The dispatcher's clock is Unix time in seconds; rows store aware UTC datetimes.
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from datetime import UTC, datetime
 
 from sqlalchemy import Table, bindparam, func, select
@@ -160,10 +161,18 @@ async def list_rides(
     elevator_id: str | None = None,
     states: Sequence[RideState] = (),
     active: bool | None = None,
+    since: datetime | None = None,
+    until: datetime | None = None,
     limit: int = 100,
     offset: int = 0,
 ) -> list[Ride]:
+    """Stored rides, newest first; `since` (inclusive) and `until` (exclusive) bound when
+    they were requested."""
     query = select(RideRow).order_by(RideRow.created_at.desc(), RideRow.id)
+    if since is not None:
+        query = query.where(RideRow.created_at >= since)
+    if until is not None:
+        query = query.where(RideRow.created_at < until)
     if robot_id is not None:
         query = query.where(RideRow.robot_id == robot_id)
     if elevator_id is not None:
@@ -177,3 +186,35 @@ async def list_rides(
         query = query.where(RideRow.state.in_(terminal))
     rows = await session.scalars(query.limit(limit).offset(offset))
     return [row_to_ride(row) for row in rows]
+
+
+@dataclass(frozen=True, slots=True)
+class Wait:
+    """How long a ride waited for its car: from its request to its robot being told to enter
+    (the last `board`, for a ride that boarded again after a crowded car)."""
+
+    ride_id: str
+    robot_id: str
+    elevator_id: str
+    requested_at: datetime
+    boarded_at: datetime
+
+    @property
+    def wait_s(self) -> float:
+        return (self.boarded_at - self.requested_at).total_seconds()
+
+
+async def waits(session: AsyncSession, *, since: datetime) -> list[Wait]:
+    """The waits of the rides that boarded at or after `since`, oldest boarding first."""
+    boarded = func.max(RideTransitionRow.at).label("boarded_at")
+    query = (
+        select(RideRow.id, RideRow.robot_id, RideRow.elevator_id, RideRow.created_at, boarded)
+        .join(RideTransitionRow, RideTransitionRow.ride_id == RideRow.id)
+        .where(RideTransitionRow.to_state == RideState.boarding.value)
+        .where(RideTransitionRow.at >= since)
+        .where(RideRow.elevator_id.is_not(None))
+        .group_by(RideRow.id, RideRow.robot_id, RideRow.elevator_id, RideRow.created_at)
+        .order_by(boarded, RideRow.id)
+    )
+    rows = await session.execute(query)
+    return [Wait(r.id, r.robot_id, r.elevator_id or "", r.created_at, r.boarded_at) for r in rows]

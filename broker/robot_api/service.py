@@ -130,7 +130,7 @@ class RobotApi:
             case "observations":
                 ride = await actions.observe(engine, principal, key_id, body)
             case "cancel":
-                ride = await actions.cancel(engine, principal, key_id, body)
+                ride = await actions.cancel(engine, self._writer, principal, key_id, body)
             case "alert":
                 async with self._writer() as session:
                     alert = await raise_alert(self._bus, session, principal, key_id, body)
