@@ -9,16 +9,23 @@ from __future__ import annotations
 
 import asyncio
 import logging
+import socket
 from collections.abc import AsyncIterator, Callable, Mapping
 from contextlib import asynccontextmanager
 
+import uvicorn
 import zenoh
 from fastapi import APIRouter, FastAPI
-from fastapi.responses import JSONResponse
+from fastapi.responses import FileResponse, JSONResponse
+from fastapi.staticfiles import StaticFiles
 from sqlalchemy import text
 
+import web
 from broker import errors
+from broker.audit.router import router as audit_router
 from broker.auth.authenticator import Authenticator
+from broker.auth.router import router as me_router
+from broker.building.router import router as site_router
 from broker.config import Settings, adapter_options
 from broker.db import create_engine, create_read_engine, create_sessionmaker
 from broker.elevators.router import router as elevators_router
@@ -29,6 +36,7 @@ from broker.rides.router import router as rides_router
 from broker.robot_api.service import RobotApi
 from broker.robot_api.transport import ZenohApi, open_session
 from broker.robots.router import router as robots_router
+from broker.stats.router import router as stats_router
 from broker.stream import router as events_router
 from elevator_adapters.base import ElevatorAdapter
 from elevator_adapters.factory import open_adapter
@@ -140,9 +148,24 @@ def create_app(
     )
     errors.install(app)
     api = APIRouter(prefix="/api/v1")
-    for router in (elevators_router, rides_router, robots_router, events_router):
+    for router in (
+        elevators_router,
+        rides_router,
+        robots_router,
+        events_router,
+        audit_router,
+        me_router,
+        site_router,
+        stats_router,
+    ):
         api.include_router(router)
     app.include_router(api)
+    # the operators' dashboard (docs/dashboard.md): the page at `/`, its files under /assets
+    app.mount("/assets", StaticFiles(directory=web.ROOT), name="assets")
+
+    @app.get("/", include_in_schema=False)
+    async def dashboard() -> FileResponse:
+        return FileResponse(web.ROOT / "index.html", headers={"Cache-Control": "no-cache"})
 
     @app.get("/healthz", tags=["health"])
     async def healthz() -> dict[str, str]:
@@ -185,12 +208,23 @@ async def _readiness(app: FastAPI) -> tuple[dict[str, object], int]:
     return {"status": "ready" if ready else "not ready", "checks": checks}, 200 if ready else 503
 
 
+class Server(uvicorn.Server):
+    """uvicorn, closing the app's event bus when it shuts down: the event streams end (their
+    readers reconnect to the next broker) instead of holding the shutdown up forever, as an
+    open stream does, e.g. a dashboard's."""
+
+    async def shutdown(self, sockets: list[socket.socket] | None = None) -> None:
+        state = getattr(self.config.app, "state", None)
+        bus: EventBus | None = getattr(state, "bus", None)
+        if bus is not None:
+            bus.close()
+        await super().shutdown(sockets)
+
+
 def serve(settings: Settings, site: Site, *, host: str, port: int, emulate: bool = False) -> None:
     """Run the broker with uvicorn until interrupted; with `emulate`, the site's elevators
     run emulated in the same process (with `settings.emulator`), their ground truth on the
     broker's zenoh session."""
-    import uvicorn
-
     logging.basicConfig(
         level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s"
     )
@@ -201,7 +235,7 @@ def serve(settings: Settings, site: Site, *, host: str, port: int, emulate: bool
     # asyncio's own loop, the one the tests run on (the emulator's device server and the event
     # stream's buffer limits are not what uvloop's transports expect); httptools parses HTTP
     config = uvicorn.Config(app, host=host, port=port, log_level="info", loop="asyncio")
-    server = uvicorn.Server(config)
+    server = Server(config)
 
     async def main() -> None:
         from elevator_adapters.emulator.runner import Emulator

@@ -23,6 +23,10 @@ from dataclasses import dataclass
 from typing import Any, Literal
 
 
+class BusClosed(Exception):
+    """The bus is closed (the server is shutting down): a subscription has no more events."""
+
+
 @dataclass(frozen=True, slots=True)
 class Event:
     id: int
@@ -45,20 +49,25 @@ class Subscription:
     from a queue of at most `size` events that drops its oldest when full."""
 
     def __init__(self, size: int, *, position: int) -> None:
-        self.queue: asyncio.Queue[Event] = asyncio.Queue(size)
+        self.queue: asyncio.Queue[Event | None] = asyncio.Queue(size)  # None: the bus closed
         self.dropped = 0
         self.position = position  # the id the live events follow (the last replayed or skipped)
         self.replay: list[Event] = []
         self.missed: Missed | None = None
 
-    def offer(self, event: Event) -> None:
+    def offer(self, event: Event | None) -> None:
         if self.queue.full():
             self.queue.get_nowait()
             self.dropped += 1
         self.queue.put_nowait(event)
 
     async def next(self) -> Event:
-        return await self.queue.get()
+        """The next event; `BusClosed` once the bus is closed (and ever after)."""
+        event = await self.queue.get()
+        if event is None:
+            self.queue.put_nowait(None)
+            raise BusClosed
+        return event
 
 
 class EventBus:
@@ -68,6 +77,14 @@ class EventBus:
         self.epoch = time.time_ns() // 1000  # the first id of this process
         self._last = self.epoch - 1
         self._history: deque[Event] = deque(maxlen=replay_size)
+        self.closed = False
+
+    def close(self) -> None:
+        """End every subscription, now and to come (`BusClosed`): a server that shuts down
+        ends its event streams instead of waiting for their readers to leave."""
+        self.closed = True
+        for subscription in self._subscriptions:
+            subscription.offer(None)
 
     @property
     def last_id(self) -> int:
@@ -103,6 +120,8 @@ class EventBus:
             else:
                 subscription.replay = kept
         self._subscriptions.add(subscription)
+        if self.closed:
+            subscription.offer(None)
         try:
             yield subscription
         finally:

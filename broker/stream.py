@@ -9,6 +9,8 @@ API>``. Robots see only their own rides, replayed events included.
   events after that id; if they are not all kept, a ``lagged`` event instead.
 - Keepalive: a ``: keepalive`` comment once nothing was written to this reader for
   `EventSettings.keepalive_s`, however many events it does not see go by.
+- Shutdown: the stream ends when the server shuts down (`broker.app.Server` closes the bus),
+  so that a reader never holds a stopping broker up; it reconnects to the next one.
 - Lagged: a gap in the ids the reader is given (its queue overflowed) is announced by a
   ``lagged`` event before the first event after the gap. So that a reader that stops reading
   fills its queue rather than the kernel's buffers (which grow to megabytes), the stream's
@@ -32,7 +34,7 @@ from broker.auth.service import Principal
 from broker.elevators.schemas import ElevatorOut
 from broker.engine import Engine
 from broker.errors import ERROR_RESPONSES
-from broker.events import Event, EventBus, Missed
+from broker.events import BusClosed, Event, EventBus, Missed
 from broker.rides.schemas import RideOut
 from broker.state import get_bus, get_engine
 
@@ -133,6 +135,8 @@ async def events(
                     yield f": keepalive\nid: {position}\n\n"
                     deadline = loop.time() + keepalive_s
                     continue
+                except BusClosed:  # the server shuts down: the reader reconnects
+                    return
                 if event.id > position + 1:
                     yield format_lagged(event.id - 1, event.id - position - 1)
                     deadline = loop.time() + keepalive_s

@@ -14,6 +14,7 @@ publications (docs/robot-api.md).
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import json
 import logging
 from typing import Any
@@ -22,7 +23,7 @@ import zenoh
 
 from broker.config import ZenohSettings
 from broker.elevators.schemas import ElevatorOut
-from broker.events import Event, EventBus, Subscription
+from broker.events import BusClosed, Event, EventBus, Subscription
 from broker.rides.schemas import RideOut
 from broker.robot_api.service import RobotApi
 from fleet_tasks import cancel_and_wait
@@ -106,7 +107,9 @@ class ZenohApi:
         await self.stop_serving()
         if self._subscription is not None:  # what the bus still holds for us goes out
             while not self._subscription.queue.empty():
-                self._publish(self._subscription.queue.get_nowait())
+                event = self._subscription.queue.get_nowait()
+                if event is not None:  # None: the bus closed
+                    self._publish(event)
         if self._publishing is not None:
             await cancel_and_wait(self._publishing)
             self._publishing = None
@@ -164,8 +167,9 @@ class ZenohApi:
         async with self._bus.subscribe() as subscription:
             self._subscription = subscription
             started.set_result(None)
-            while True:
-                self._publish(await subscription.next())
+            with contextlib.suppress(BusClosed):  # the server shuts down
+                while True:
+                    self._publish(await subscription.next())
 
     def _publish(self, event: Event) -> None:
         try:

@@ -19,7 +19,7 @@ import httpx
 import uvicorn
 from fastapi import FastAPI
 
-from broker.app import create_app
+from broker.app import Server, create_app
 from broker.auth.service import create_credential, create_robot_credential
 from broker.config import DatabaseSettings, LeaseSettings, LiveSettings, Settings, ZenohSettings
 from broker.db import create_engine, create_sessionmaker, upgrade_database
@@ -88,9 +88,11 @@ async def running_broker(
     clock: Clock | None = None,
     zenoh: ZenohSettings | None = None,
     zenoh_session: Any = None,
+    port: int = 0,
 ) -> AsyncIterator[Broker]:
     """The broker; its robot API on zenoh only with `zenoh` (e.g. `zenoh_on_free_port()`),
-    so that tests never collide on zenoh's default port."""
+    so that tests never collide on zenoh's default port. On a free port, or on `port` (a
+    restarted broker where its clients look for it)."""
     if migrate:
         await upgrade_database(database_url)
     settings = Settings(
@@ -107,8 +109,8 @@ async def running_broker(
         clock=clock,
         zenoh_session=zenoh_session,
     )
-    server = uvicorn.Server(
-        uvicorn.Config(app, host="127.0.0.1", port=0, log_level="warning", lifespan="on")
+    server = Server(
+        uvicorn.Config(app, host="127.0.0.1", port=port, log_level="warning", lifespan="on")
     )
     task = asyncio.create_task(server.serve(), name="uvicorn")
     while not server.started:

@@ -317,3 +317,19 @@ async def test_an_id_of_another_broker_process_gets_lagged(empty_database_url) -
             assert lagged.json() == {"dropped": None, "replay": "unknown_id"}
             assert lagged.id > earlier  # ids of a later process are larger
             assert [(b.event, b.id) for b in blocks] == [("elevator", lagged.id + 1)]
+
+
+async def test_a_stopping_broker_ends_its_open_streams_instead_of_waiting_for_them(
+    empty_database_url,
+) -> None:
+    async with asyncio.timeout(20):  # uvicorn alone would wait for the reader forever
+        async with running_broker(empty_database_url, SITE) as broker:
+            token = await make_token(broker.database_url, role="viewer")
+            reader = await RawReader.open(broker, token)
+            await _connected(reader)
+    try:  # the stream ended: the reader gets the end of the connection
+        async with asyncio.timeout(5):
+            while await reader._loop.sock_recv(reader._sock, 65536):
+                pass
+    finally:
+        reader.close()
