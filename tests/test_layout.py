@@ -17,7 +17,15 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-OURS = ("broker", "elevator_adapters", "robot_agent", "site_model", "fleet_tasks", "migrations")
+OURS = (
+    "broker",
+    "elevator_adapters",
+    "robot_agent",
+    "site_model",
+    "fleet_tasks",
+    "migrations",
+    "web",
+)
 # our packages each package may import, besides itself
 ALLOWED = {
     "site_model": set(),
@@ -25,7 +33,16 @@ ALLOWED = {
     "elevator_adapters": {"site_model", "fleet_tasks"},
     "robot_agent": {"site_model", "fleet_tasks"},
     # the broker runs its migrations (it finds their folder through the package)
-    "broker": {"site_model", "fleet_tasks", "elevator_adapters", "robot_agent", "migrations"},
+    # and the dashboard's static files (`web.ROOT`)
+    "broker": {
+        "site_model",
+        "fleet_tasks",
+        "elevator_adapters",
+        "robot_agent",
+        "migrations",
+        "web",
+    },
+    "web": set(),
     "migrations": {"broker"},
 }
 CORE_THIRD_PARTY = {"numpy"}

@@ -110,7 +110,8 @@ async def test_releasing_the_door_hold_fails_the_robot_not_in_yet_and_is_audited
     assert ended["failure_reason"] == "operator:operator-user released the door hold"
     assert ended["history"][-1]["actor"] == "operator:operator-user"
 
-    audit = (await operator.get("/api/v1/audit", params={"action": "elevator.release_holds"})).json()
+    query = {"action": "elevator.release_holds"}
+    audit = (await operator.get("/api/v1/audit", params=query)).json()
     assert [(a["actor"], a["target"], a["detail"]) for a in audit] == [
         ("operator:operator-user", "E1", {"rides": [ride["id"]]})
     ]
