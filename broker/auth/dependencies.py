@@ -46,6 +46,12 @@ async def get_reader(request: Request) -> AsyncIterator[AsyncSession]:
         yield session
 
 
+async def get_writer(request: Request) -> async_sessionmaker[AsyncSession]:
+    """The sessions that write, for a route that writes only after the engine has acted (a
+    session held while the engine works would hold a pooled connection)."""
+    return _sessionmaker(request)
+
+
 async def get_session(request: Request) -> AsyncIterator[AsyncSession]:
     """One session per request. It does not commit: services commit what they change.
 

@@ -4,12 +4,12 @@ from __future__ import annotations
 
 from typing import Annotated
 
-from fastapi import APIRouter, Depends, Query, Request, Response, status
+from fastapi import APIRouter, Depends, Query, Response, status
 from pydantic import AwareDatetime
-from sqlalchemy.ext.asyncio import AsyncSession
+from sqlalchemy.ext.asyncio import AsyncSession, async_sessionmaker
 
 from broker.api_types import ElevatorIdQuery, MaxOffset, RideIdPath, RobotIdQuery
-from broker.auth.dependencies import get_reader, require_robot_or_operator
+from broker.auth.dependencies import get_reader, get_writer, require_robot_or_operator
 from broker.auth.service import Principal, authorize_robot
 from broker.core.ride import RideState
 from broker.engine import Engine
@@ -20,7 +20,8 @@ from broker.state import get_engine
 
 router = APIRouter(prefix="/rides", tags=["rides"], responses=ERROR_RESPONSES)
 
-Session = Annotated[AsyncSession, Depends(get_reader)]  # the rides routes only read
+Session = Annotated[AsyncSession, Depends(get_reader)]  # the rides routes read; a cancel
+Writer = Annotated[async_sessionmaker[AsyncSession], Depends(get_writer)]  # writes its audit
 Broker = Annotated[Engine, Depends(get_engine)]
 Viewer = Annotated[Principal, Depends(require_robot_or_operator("viewer"))]
 Operator = Annotated[Principal, Depends(require_robot_or_operator("operator"))]
@@ -73,9 +74,8 @@ async def get_ride(ride_id: RideIdPath, engine: Broker, principal: Viewer) -> Ri
 
 @router.post("/{ride_id}/cancel", response_model=RideOut)
 async def cancel_ride(
-    ride_id: RideIdPath, body: CancelIn, request: Request, engine: Broker, principal: Viewer
+    ride_id: RideIdPath, body: CancelIn, writer: Writer, engine: Broker, principal: Viewer
 ) -> RideOut:
-    writer = request.app.state.sessionmaker
     return RideOut.of(await actions.cancel(engine, writer, principal, ride_id, body))
 
 
