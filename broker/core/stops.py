@@ -171,6 +171,7 @@ def renew_hold(t: Turn, ride: Ride) -> None:
     at_stop = ride.state in (RideState.boarding, RideState.alighting)
     if car is not None and at_stop and ride.id in car.holds.grants:
         car.holds.request(ride.id, t.now)
+        t.car_changed(car)  # the hold's new end is shown
 
 
 def expire_holds(
