@@ -224,10 +224,12 @@ async def _served(app: Any, port: int) -> AsyncIterator[None]:
     """The app served by uvicorn (its lifespan starts the engine and the robot API)."""
     import uvicorn
 
+    from broker.app import Server  # ends the event streams (a dashboard's) when it stops
+
     config = uvicorn.Config(
         app, host="127.0.0.1", port=port, log_level="warning", loop="asyncio", lifespan="on"
     )
-    server = uvicorn.Server(config)
+    server = Server(config)
     task = asyncio.create_task(server.serve(), name="uvicorn")
     while not server.started:
         if task.done():
