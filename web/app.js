@@ -127,6 +127,7 @@ function onRide(ride) {
   if (TERMINAL.has(ride.state)) {
     setTimeout(() => { state.rides.delete(ride.id); renderRides(); }, 5000);
     if (ride.state === "cancelled") soon("audit", loadAudit, 300);
+    soon("history", loadHistory, 1000);
   }
   for (const car of new Set([ride.elevator_id, before && before.elevator_id, ...carsServing(ride)])) {
     if (car) soon(`queue:${car}`, async () => { await loadQueue(car); renderQueue(car); }, 100);
@@ -207,33 +208,38 @@ function renderAlerts() {
     h("li", { class: `alert alert-${a.kind}`, dataset: { kind: a.kind } }, h("time", {}, time(a.at)), " ", a.text)));
 }
 
+// The car's card: its state is redrawn on every change; its controls are made once, so that
+// a change of the car never takes away a mode being chosen or a reason being typed.
 function renderCar(id) {
   const car = state.cars.get(id);
   let card = document.getElementById(`car-${id}`);
   if (!card) {
-    card = h("article", { id: `car-${id}`, class: "card car-card", dataset: { car: id } });
+    const why = canAct() ? null : "a viewer cannot change anything";
+    const modeSelect = h("select", { id: `mode-${id}`, "aria-label": `new mode of ${id}`, disabled: !canAct() },
+      ...["normal", "out_of_service", "fire", "operator_hold"].map((m) => h("option", { value: m, selected: m === car.mode }, m)));
+    const reason = h("input", { id: `reason-${id}`, "aria-label": `reason for ${id}'s mode`, placeholder: "reason", maxlength: 300, disabled: !canAct() });
+    card = h("article", { id: `car-${id}`, class: "card car-card", dataset: { car: id } },
+      h("div", { class: "state" }),
+      h("div", { class: "actions" }, modeSelect, reason,
+        h("button", { type: "button", class: "set-mode", disabled: !canAct(), title: why, onclick: () => setMode(id, modeSelect.value, reason.value) }, "Set mode"),
+        h("button", { type: "button", class: "release", disabled: true, title: why, onclick: () => releaseHolds(id) }, "Release door hold")));
     $("#cars").append(card);
   }
   const sure = car.floor.confidence >= 0.99;
   const holds = car.holds.map((hd) => h("li", {}, `${short(hd.ride_id)}: `, h("span", { class: "countdown", dataset: { until: hd.expires_at } }, `${secondsLeft(hd.expires_at).toFixed(0)} s`)));
-  const modeSelect = h("select", { id: `mode-${id}`, "aria-label": `new mode of ${id}`, disabled: !canAct() },
-    ...["normal", "out_of_service", "fire", "operator_hold"].map((m) => h("option", { value: m, selected: m === car.mode }, m)));
-  const reason = h("input", { id: `reason-${id}`, "aria-label": `reason for ${id}'s mode`, placeholder: "reason", maxlength: 300, disabled: !canAct() });
   card.dataset.mode = car.mode;
   card.dataset.health = car.health;
-  card.replaceChildren(
+  card.querySelector(".release").disabled = !canAct() || !car.door_held;
+  card.querySelector(".state").replaceChildren(
     h("h3", {}, id, " ", h("span", { class: `badge mode-${car.mode}` }, car.mode), " ", h("span", { class: `badge health-${car.health}` }, car.health)),
     h("dl", {},
+      h("dt", {}, "Mode"), h("dd", { class: "mode" }, car.mode, car.mode_reason ? ` (${car.mode_reason})` : ""),
       h("dt", {}, "Floor"), h("dd", { class: "floor", dataset: { sure: sure ? "yes" : "no" } }, `${car.floor.value ?? "?"} (${Math.round(car.floor.confidence * 100)} % ${car.floor.source}${sure ? "" : ", not sure"})`),
       h("dt", {}, "Going"), h("dd", {}, `${car.phase}, ${car.motion}${car.plan.length ? ` → ${car.plan[0].floor}` : ""}`),
       h("dt", {}, "Door"), h("dd", { class: "door-state" }, car.door, car.door_held ? " (held)" : ""),
       h("dt", {}, "Buttons"), h("dd", {}, car.pressed_floors.join(", ") || "none"),
       h("dt", {}, "Holds"), h("dd", {}, holds.length ? h("ul", { class: "holds" }, holds) : "none"),
-      h("dt", {}, "Device"), h("dd", {}, `${car.adapter}, ${car.health}${car.mode_reason ? ` — ${car.mode_reason}` : ""}`)),
-    h("div", { class: "actions" },
-      modeSelect, reason,
-      h("button", { type: "button", class: "set-mode", disabled: !canAct(), title: canAct() ? null : "a viewer cannot change anything", onclick: () => setMode(id, modeSelect.value, reason.value) }, "Set mode"),
-      h("button", { type: "button", class: "release", disabled: !canAct() || !car.door_held, title: canAct() ? null : "a viewer cannot change anything", onclick: () => releaseHolds(id) }, "Release door hold")),
+      h("dt", {}, "Device"), h("dd", {}, `${car.adapter}, ${car.health}`)),
   );
 }
 

@@ -71,7 +71,15 @@ export function drawCar(root, site, geometry, view) {
   const h = Number(box.getAttribute("height"));
   const where = geometry.level[view.floor.value];
   const y = where ? where.y - h - 3 : geometry.height - h - 20;
-  body.style.transform = `translateY(${y}px)`;
+  if (body.dataset.placed) {
+    body.style.transform = `translateY(${y}px)`; // the CSS transition moves it there
+  } else { // the first time, put it there at once
+    body.style.transition = "none";
+    body.style.transform = `translateY(${y}px)`;
+    body.getBoundingClientRect();
+    body.style.transition = "";
+    body.dataset.placed = "yes";
+  }
   body.dataset.door = view.door;
   body.dataset.mode = view.mode;
   body.dataset.health = view.health;
@@ -96,12 +104,14 @@ export function drawRobots(root, site, geometry, places) {
       if (!where) continue;
       const key = `${p.inside}:${p.floor}`;
       const n = (count[key] = (count[key] || 0) + 1) - 1;
-      const cx = p.inside ? x0 + SHAFT_W / 2 : x0 + SHAFT_W + 16 + n * 22;
-      const cy = p.inside ? where.y - 16 - n * 4 : where.y - 10;
+      // several robots at one place: side by side, their names above and below in turn
+      const cx = p.inside ? x0 + 16 + (n % 3) * 19 : x0 + SHAFT_W + 14 + (n % 4) * 19;
+      const cy = p.inside ? where.y - 14 : where.y - 10;
       const dot = el("g", { class: `robot ${p.inside ? "inside" : "hall"}`, "data-robot": p.robot });
       dot.append(el("circle", { cx, cy, r: 8 }));
       dot.append(el("title", {}, `${p.robot}: ${p.step}`));
-      dot.append(el("text", { x: cx, y: cy - 11, class: "robot-label" }, p.robot));
+      const labelY = n % 2 ? cy + 21 : cy - 11;
+      dot.append(el("text", { x: cx, y: labelY, class: "robot-label" }, p.robot));
       group.append(dot);
     }
   });
@@ -124,8 +134,8 @@ export function drawWaits(root, waits, cars, now = Date.now()) {
     svg.append(el("line", { x1: left, x2: width - 8, y1: y(s), y2: y(s), class: "grid" }));
     svg.append(el("text", { x: left - 4, y: y(s) + 4, class: "axis", "text-anchor": "end" }, `${Math.round(s)} s`));
   }
-  for (const [label, t] of [["−60 min", now - hour], ["−30", now - hour / 2], ["now", now]]) {
-    svg.append(el("text", { x: x(t), y: height - 6, class: "axis", "text-anchor": "middle" }, label));
+  for (const [label, t, anchor] of [["−60 min", now - hour, "start"], ["−30", now - hour / 2, "middle"], ["now", now, "end"]]) {
+    svg.append(el("text", { x: x(t), y: height - 6, class: "axis", "text-anchor": anchor }, label));
   }
   const legend = [];
   cars.forEach((car, i) => {

@@ -219,6 +219,33 @@ async def test_a_viewer_sees_everything_and_can_change_nothing(broker, browser_p
     await shot(page, "viewer")
 
 
+async def test_a_tablet_and_a_keyboard_are_enough(broker, browser_page) -> None:
+    page = browser_page
+    await page.set_viewport_size({"width": 768, "height": 1024})  # a tablet held upright
+    await page.goto(broker.url + "/")
+    await page.focus("#token")
+    await page.keyboard.type(await make_token(broker.database_url, role="operator"))
+    await page.keyboard.press("Enter")
+    await expect(page.locator("#connection")).to_have_text("live")
+    assert await page.evaluate("document.documentElement.scrollWidth <= innerWidth")
+    await page.focus("#mode-E1")
+    await page.keyboard.press("Tab")  # the reason
+    await page.keyboard.type("inspection")
+    await page.keyboard.press("Tab")  # Set mode
+    assert await page.evaluate("document.activeElement.classList.contains('set-mode')")
+    await page.keyboard.press("Enter")
+    await expect(page.locator("#confirm")).to_be_visible()
+    await page.keyboard.press("Escape")  # the dialog asks, Esc says no
+    await expect(page.locator("#result")).to_have_text("nothing changed")
+    await page.focus("#mode-E1")
+    await page.keyboard.press("End")  # the last mode: operator_hold
+    await page.focus("#car-E1 button.set-mode")
+    await page.keyboard.press("Enter")
+    await page.keyboard.press("Enter")  # "Yes, do it" has the focus
+    await expect(page.locator("#result")).to_have_text("E1 is now operator_hold")
+    await shot(page, "tablet")
+
+
 async def test_a_robot_token_is_refused_at_login(broker, browser_page) -> None:
     page = browser_page
     token = await robot(broker, "amr-1")
