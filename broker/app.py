@@ -19,6 +19,9 @@ from fastapi import APIRouter, FastAPI
 from fastapi.responses import FileResponse, JSONResponse
 from fastapi.staticfiles import StaticFiles
 from sqlalchemy import text
+from starlette.exceptions import HTTPException as StarletteHTTPException
+from starlette.responses import Response
+from starlette.types import Scope
 
 import web
 from broker import errors
@@ -161,7 +164,7 @@ def create_app(
         api.include_router(router)
     app.include_router(api)
     # the operators' dashboard (docs/dashboard.md): the page at `/`, its files under /assets
-    app.mount("/assets", StaticFiles(directory=web.ROOT), name="assets")
+    app.mount("/assets", _Assets(directory=web.ROOT), name="assets")
 
     @app.get("/", include_in_schema=False)
     async def dashboard() -> FileResponse:
@@ -206,6 +209,16 @@ async def _readiness(app: FastAPI) -> tuple[dict[str, object], int]:
         checks["outbox_refused"] = f"{len(engine.outbox.failed)} rides refused by the database"
     ready = all(v == "ok" for k, v in checks.items() if k != "outbox_refused")
     return {"status": "ready" if ready else "not ready", "checks": checks}, 200 if ready else 503
+
+
+class _Assets(StaticFiles):
+    """The dashboard's files: its scripts, styles and pictures only (not the package's
+    Python, nor what else the folder holds)."""
+
+    async def get_response(self, path: str, scope: Scope) -> Response:
+        if not path.endswith((".js", ".css", ".png", ".svg")):
+            raise StarletteHTTPException(404)
+        return await super().get_response(path, scope)
 
 
 class Server(uvicorn.Server):

@@ -198,5 +198,6 @@ async def test_the_page_is_served_at_the_root_with_its_files(broker) -> None:
         assert script.status_code == 200
         assert "javascript" in script.headers["content-type"]
         assert (await anonymous.get("/assets/nope.js")).status_code == 404
+        assert (await anonymous.get("/assets/__init__.py")).status_code == 404  # only the page's
         # the API's own answers are unchanged by the page's routes
         assert (await anonymous.get("/api/v1/nope")).json()["error"]["code"] == "http_error"
