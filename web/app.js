@@ -270,6 +270,8 @@ function renderQueue(id) {
   const name = (rideId) => (byId.get(rideId) || state.rides.get(rideId) || { robot_id: short(rideId) }).robot_id;
   const shared = queue.rides.length > 1;
   const waiting = queue.waiting.map(live).filter((r) => !TERMINAL.has(r.state) && !r.elevator_id);
+  // a keyboard user's focus on a ride's button stays there across the redraw
+  const focused = card.contains(document.activeElement) ? document.activeElement.closest("[data-ride]") : null;
   card.replaceChildren(
     h("h3", {}, `${id}: stop plan`, shared ? h("span", { class: "badge shared" }, `shared by ${queue.rides.length}`) : null),
     queue.plan.length
@@ -283,6 +285,7 @@ function renderQueue(id) {
     h("h4", {}, "Waiting for a car (in rank order)"),
     waiting.length ? h("ol", { class: "rides waiting" }, waiting.map((r, i) => rideRow(r, i))) : h("p", { class: "empty" }, "none"),
   );
+  if (focused) card.querySelector(`[data-ride="${CSS.escape(focused.dataset.ride)}"] button`)?.focus();
 }
 
 function renderRobots() {
@@ -295,7 +298,7 @@ function renderRobots() {
       h("td", {}, floor),
       h("td", {}, ride ? `${short(ride.id)} ${ride.origin} → ${ride.target}` : "none"),
       h("td", {}, ride ? stepOf(ride) : "–"),
-      h("td", {}, robot.lease_expires_at ? h("span", { class: "countdown", dataset: { until: robot.lease_expires_at, robot: robot.id } }, `${secondsLeft(robot.lease_expires_at).toFixed(0)} s`) : "–"));
+      h("td", {}, robot.lease_expires_at ? h("span", { class: "countdown", dataset: { until: robot.lease_expires_at, robot: robot.id, riding: ride ? "yes" : "" } }, `${secondsLeft(robot.lease_expires_at).toFixed(0)} s`) : "–"));
   });
   $("#robots tbody").replaceChildren(...rows);
 }
@@ -304,14 +307,20 @@ function renderWaits() {
   drawWaits($("#waits-chart"), state.waits, state.site.elevators.map((c) => c.id));
 }
 
-// countdowns and ages tick in the page; a lease that runs out with a ride is re-read once
+// countdowns and ages tick in the page; a lease that runs out while its robot has a ride is
+// re-read once (heartbeats renew leases without events), never again for the same end
+const leasesChecked = new Set();
 setInterval(() => {
   const now = Date.now();
   for (const node of document.querySelectorAll(".countdown")) {
     const left = secondsLeft(node.dataset.until, now);
     node.textContent = `${left.toFixed(0)} s`;
     node.classList.toggle("low", left < 3);
-    if (left === 0 && node.dataset.robot) soon("robots", loadRobots, 2000);
+    const key = `${node.dataset.robot}@${node.dataset.until}`;
+    if (left === 0 && node.dataset.riding && !leasesChecked.has(key)) {
+      leasesChecked.add(key);
+      soon("robots", loadRobots, 1000);
+    }
   }
   for (const node of document.querySelectorAll(".age")) node.textContent = ` ${Math.round((now - Date.parse(node.dataset.since)) / 1000)} s`;
 }, 1000);
