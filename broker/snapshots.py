@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
+from datetime import UTC, datetime
 from typing import Any
 
 from broker.core.car import Car
@@ -61,7 +62,17 @@ class CarSnapshot:
     plan: list[StopSnapshot]
 
     def as_json(self) -> dict[str, Any]:
-        return asdict(self)
+        """The car as the API shows it (`ElevatorOut`): times as ISO 8601 in UTC."""
+        data = asdict(self)
+        data["holds"] = [
+            {"ride_id": hold.ride_id, "expires_at": _iso(hold.expires_at)} for hold in self.holds
+        ]
+        return data
+
+
+def _iso(unix: float) -> str:
+    """Unix time as the API writes it: ``2026-12-14T02:34:17.137271Z``."""
+    return datetime.fromtimestamp(unix, UTC).isoformat().replace("+00:00", "Z")
 
 
 def car_snapshot(

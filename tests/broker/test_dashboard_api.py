@@ -4,11 +4,14 @@ the page itself, served at `/`. Real broker over HTTP, emulated cars over TCP.""
 
 from __future__ import annotations
 
+import uuid
 from datetime import UTC, datetime, timedelta
 from pathlib import Path
 
 import pytest
 
+from broker.config import LiveSettings
+from broker.live import RedisStore
 from site_model import load_site
 
 from .harness import emulated_site, make_token, running_broker, wait_for
@@ -117,6 +120,30 @@ async def test_releasing_the_door_hold_fails_the_robot_not_in_yet_and_is_audited
     ]
     unknown = await operator.post("/api/v1/elevators/E9/holds/release")
     assert unknown.status_code == 404
+
+
+@pytest.mark.redis
+async def test_the_live_store_shows_the_holds_as_the_api_does(empty_database_url) -> None:
+    prefix = f"test-{uuid.uuid4().hex[:8]}"
+    live = LiveSettings(redis_url="redis://127.0.0.1:6379/0", redis_prefix=prefix)
+    reader = RedisStore("redis://127.0.0.1:6379/0", prefix=prefix)
+    try:
+        async with (
+            emulated_site(SITE) as (_, site),
+            running_broker(empty_database_url, site, live=live) as broker,
+            broker.client(await make_token(broker.database_url, role="operator")) as operator,
+        ):
+            await boarding_ride(broker, operator)
+            shown = (await operator.get("/api/v1/elevators/E1")).json()
+            assert shown["holds"]
+
+            async def mirrored():
+                return (await reader.car("E1") or {}).get("holds") == shown["holds"]
+
+            await wait_for(mirrored)
+    finally:
+        await reader._redis.delete(f"{prefix}:cars")
+        await reader.aclose()
 
 
 async def test_an_operators_cancel_and_mode_change_are_in_the_audit_log_newest_first(
