@@ -6,7 +6,9 @@ JSON for other processes. Plain data: no HTTP schema, no I/O.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import asdict, dataclass
+from datetime import UTC, datetime
 from typing import Any
 
 from broker.core.car import Car
@@ -33,6 +35,12 @@ class StopSnapshot:
 
 
 @dataclass(frozen=True, slots=True)
+class HoldSnapshot:
+    ride_id: str
+    expires_at: float  # Unix time: the hold ends then unless renewed (never past the stop's cap)
+
+
+@dataclass(frozen=True, slots=True)
 class CarSnapshot:
     id: str
     floors: list[str]
@@ -47,16 +55,30 @@ class CarSnapshot:
     pressed_floors: list[str]
     motion: str
     holders: list[str]
+    holds: list[HoldSnapshot]
     floor: FloorSnapshot
     capacity: CapacitySnapshot
     riders: list[str]
     plan: list[StopSnapshot]
 
     def as_json(self) -> dict[str, Any]:
-        return asdict(self)
+        """The car as the API shows it (`ElevatorOut`): times as ISO 8601 in UTC."""
+        data = asdict(self)
+        data["holds"] = [
+            {"ride_id": hold.ride_id, "expires_at": _iso(hold.expires_at)} for hold in self.holds
+        ]
+        return data
 
 
-def car_snapshot(car: Car, *, adapter: str, riders: list[str]) -> CarSnapshot:
+def _iso(unix: float) -> str:
+    """Unix time as the API writes it: ``2026-12-14T02:34:17.137271Z``."""
+    return datetime.fromtimestamp(unix, UTC).isoformat().replace("+00:00", "Z")
+
+
+def car_snapshot(
+    car: Car, *, adapter: str, riders: list[str], to_wall: Callable[[float], float]
+) -> CarSnapshot:
+    """The car as it is now; `to_wall` turns the dispatcher's times into Unix time."""
     estimate = car.floor
     return CarSnapshot(
         id=car.id,
@@ -72,6 +94,7 @@ def car_snapshot(car: Car, *, adapter: str, riders: list[str]) -> CarSnapshot:
         pressed_floors=sorted(car.asked),
         motion=str(car.motion),
         holders=sorted(car.holds.grants),
+        holds=[HoldSnapshot(r, to_wall(until)) for r, until in sorted(car.holds.grants.items())],
         floor=FloorSnapshot(estimate.value, round(estimate.confidence, 4), estimate.source),
         capacity=CapacitySnapshot(car.spec.robots, car.spec.area_m2),
         riders=riders,

@@ -5,10 +5,11 @@ from __future__ import annotations
 from typing import Annotated
 
 from fastapi import APIRouter, Depends, Query, Response, status
-from sqlalchemy.ext.asyncio import AsyncSession
+from pydantic import AwareDatetime
+from sqlalchemy.ext.asyncio import AsyncSession, async_sessionmaker
 
 from broker.api_types import ElevatorIdQuery, MaxOffset, RideIdPath, RobotIdQuery
-from broker.auth.dependencies import get_reader, require_robot_or_operator
+from broker.auth.dependencies import get_reader, get_writer, require_robot_or_operator
 from broker.auth.service import Principal, authorize_robot
 from broker.core.ride import RideState
 from broker.engine import Engine
@@ -19,7 +20,8 @@ from broker.state import get_engine
 
 router = APIRouter(prefix="/rides", tags=["rides"], responses=ERROR_RESPONSES)
 
-Session = Annotated[AsyncSession, Depends(get_reader)]  # the rides routes only read
+Session = Annotated[AsyncSession, Depends(get_reader)]  # the rides routes read; a cancel
+Writer = Annotated[async_sessionmaker[AsyncSession], Depends(get_writer)]  # writes its audit
 Broker = Annotated[Engine, Depends(get_engine)]
 Viewer = Annotated[Principal, Depends(require_robot_or_operator("viewer"))]
 Operator = Annotated[Principal, Depends(require_robot_or_operator("operator"))]
@@ -43,6 +45,8 @@ async def list_rides(
     elevator_id: ElevatorIdQuery = None,
     state: Annotated[list[RideState] | None, Query(max_length=len(RideState))] = None,
     active: bool | None = None,
+    since: Annotated[AwareDatetime | None, Query(description="requested at or after")] = None,
+    until: Annotated[AwareDatetime | None, Query(description="requested before")] = None,
     limit: Annotated[int, Query(ge=1, le=1000)] = 100,
     offset: Annotated[int, Query(ge=0, le=MaxOffset)] = 0,
 ) -> list[RideOut]:
@@ -55,6 +59,8 @@ async def list_rides(
         elevator_id=elevator_id,
         states=state or (),
         active=active,
+        since=since,
+        until=until,
         limit=limit,
         offset=offset,
     )
@@ -68,9 +74,9 @@ async def get_ride(ride_id: RideIdPath, engine: Broker, principal: Viewer) -> Ri
 
 @router.post("/{ride_id}/cancel", response_model=RideOut)
 async def cancel_ride(
-    ride_id: RideIdPath, body: CancelIn, engine: Broker, principal: Viewer
+    ride_id: RideIdPath, body: CancelIn, writer: Writer, engine: Broker, principal: Viewer
 ) -> RideOut:
-    return RideOut.of(await actions.cancel(engine, principal, ride_id, body))
+    return RideOut.of(await actions.cancel(engine, writer, principal, ride_id, body))
 
 
 @router.post("/{ride_id}/progress", response_model=RideOut)

@@ -19,7 +19,7 @@ import httpx
 import uvicorn
 from fastapi import FastAPI
 
-from broker.app import create_app
+from broker.app import Server, create_app
 from broker.auth.service import create_credential, create_robot_credential
 from broker.config import (
     DatabaseSettings,
@@ -107,9 +107,11 @@ async def running_broker(
     zenoh: ZenohSettings | None = None,
     zenoh_session: Any = None,
     mqtt_bridge: MqttBridgeSettings | None = None,
+    port: int = 0,
 ) -> AsyncIterator[Broker]:
     """The broker; its robot API on zenoh only with `zenoh` (e.g. `zenoh_on_free_port()`),
-    so that tests never collide on zenoh's default port."""
+    so that tests never collide on zenoh's default port. On a free port, or on `port` (a
+    restarted broker where its clients look for it)."""
     if migrate:
         await upgrade_database(database_url)
     settings = Settings(
@@ -127,8 +129,8 @@ async def running_broker(
         clock=clock,
         zenoh_session=zenoh_session,
     )
-    server = uvicorn.Server(
-        uvicorn.Config(app, host="127.0.0.1", port=0, log_level="warning", lifespan="on")
+    server = Server(
+        uvicorn.Config(app, host="127.0.0.1", port=port, log_level="warning", lifespan="on")
     )
     task = asyncio.create_task(server.serve(), name="uvicorn")
     while not server.started:
