@@ -218,15 +218,22 @@ def hand_over(t: Turn) -> None:
     been called for yet, that it finishes soonest before its car would, by `HANDOVER_GAIN_S` at
     least (the estimates do not know the people on the way). `shared` only: Open-RMF's
     first-come-first-served lift queues keep their rides."""
-    for car in t.cars.values():
+    cars = t.cars
+
+    def not_called() -> list[tuple[Ride, Car]]:  # assigned: their car was not sent for them
+        rides = t.rides.values()
+        return [(r, cars[r.elevator_id]) for r in rides if r.state is RideState.assigned
+                and r.elevator_id in cars]  # fmt: skip
+
+    called = not_called()
+    for car in cars.values():
+        if not called:
+            return
         if car.plan or car.phase is not Phase.idle or not car.assignable:
             continue
         best: tuple[float, Ride, Insertion] | None = None
-        for ride in t.rides.values():
-            other = t.cars.get(ride.elevator_id or "")
-            if ride.state is not RideState.assigned or other is None or other is car:
-                continue
-            if not car.serves(ride.origin, ride.destination):
+        for ride, other in called:
+            if other is car or not car.serves(ride.origin, ride.destination):
                 continue
             found = insertion(t, car, ride)
             if found is None:
@@ -240,6 +247,7 @@ def hand_over(t: Turn) -> None:
             t.unassign(ride, cause=f"{car.id} is free: it finishes the ride sooner")
             t.fleet.memo.forget(ride.id)
             give(t, car, t.rides[ride.id], found)
+            called = not_called()
 
 
 def give(t: Turn, car: Car, ride: Ride, found: Insertion) -> None:
