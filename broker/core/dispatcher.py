@@ -346,6 +346,8 @@ class Dispatcher:
                     t.unassign(ride, cause="re-planned after a broker restart")
             elif ride.state is RideState.boarding:
                 stops.restore_at_stop(t, car, ride.origin, pickup=ride.id)
+                # and where it goes once the robot is in
+                car.plan = stops.merge(car.plan, Stop(ride.destination, (), (ride.id,)))
             elif ride.state in (RideState.arrived, RideState.alighting):
                 stops.restore_at_stop(t, car, ride.target or ride.destination, dropoff=ride.id)
             elif ride.state is RideState.riding:

@@ -240,6 +240,20 @@ def test_a_restarted_dispatcher_resumes_every_ride() -> None:
             assert floor == world.ride_info[ride_id][1]
 
 
+def test_a_ride_restored_while_boarding_is_driven_to_its_destination(paper_site) -> None:
+    """The restored stop is the ride's pickup; its drop-off must be planned too, or the robot
+    that enters is never taken anywhere (found by the replicas' takeover test)."""
+    d = make_dispatcher(paper_site)
+    ride, _ = request(d)
+    d.observe(ride_id=ride.id, robot_id="rb1", observation=Observation.door_opening, now=10.0)
+    fresh = make_dispatcher(paper_site)
+    effects = fresh.restore(list(d.rides.values()), now=12.0)
+    assert commands(effects) == [HoldDoor("E1")]
+    effects = fresh.progress(ride_id=ride.id, robot_id="rb1", progress=Progress.entered, now=18.0)
+    assert commands(effects) == [PressFloor("E1", "0"), ReleaseDoor("E1")]
+    assert states(effects) == [RideState.riding]
+
+
 @pytest.mark.parametrize(("ageing", "first"), [(0.1, "old"), (0.01, "new")])
 def test_ageing_lets_an_old_ride_pass_a_newer_higher_priority_one(
     paper_site, ageing, first
