@@ -8,23 +8,34 @@ built at import time.
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import logging
-from collections.abc import AsyncIterator, Callable, Mapping
+from collections.abc import AsyncIterator, Awaitable, Callable
 from contextlib import asynccontextmanager
+from dataclasses import dataclass
+from functools import partial
+from typing import Any
 
+import httpx
 import zenoh
 from fastapi import APIRouter, FastAPI
 from fastapi.responses import JSONResponse
 from sqlalchemy import text
+from sqlalchemy.ext.asyncio import AsyncEngine, AsyncSession
 
 from broker import errors
 from broker.auth.authenticator import Authenticator
-from broker.config import Settings, adapter_options
+from broker.config import Settings, adapter_options, replica_problem
 from broker.db import create_engine, create_read_engine, create_sessionmaker
 from broker.elevators.router import router as elevators_router
 from broker.engine import Engine
 from broker.events import EventBus
 from broker.live import LiveStore, MemoryStore, RedisStore
+from broker.replicas.fanout import EventStream
+from broker.replicas.forward import Forward
+from broker.replicas.lease import Lease
+from broker.replicas.replica import Replica
+from broker.replicas.router import router as replica_router
 from broker.rides.router import router as rides_router
 from broker.robot_api.service import RobotApi
 from broker.robot_api.transport import ZenohApi, open_session
@@ -32,12 +43,99 @@ from broker.robots.router import router as robots_router
 from broker.stream import router as events_router
 from elevator_adapters.base import ElevatorAdapter
 from elevator_adapters.factory import open_adapter
-from fleet_tasks import Clock, TaskState
+from fleet_tasks import Clock, Supervisor, TaskState, cancel_and_wait
 from site_model import ElevatorSpec, Site
 
 log = logging.getLogger(__name__)
 
 AdapterFactory = Callable[[ElevatorSpec], ElevatorAdapter]
+Fence = Callable[[AsyncSession], Awaitable[None]]
+DRAIN_S = 0.5  # a term that ends gives its last events this long to reach the stream
+
+
+@dataclass
+class _Driving:
+    """What drives the cars: the engine (its adapters) and the robot API's zenoh side."""
+
+    engine: Engine
+    robot_api: ZenohApi | None
+
+    async def stop(self, *, flush: bool = True) -> None:
+        """Gracefully (`flush`): no new zenoh query, the engine stops and stores what is
+        pending. Stepping down: the engine (the cars) first, at once, nothing flushed."""
+        if flush and self.robot_api is not None:
+            await self.robot_api.stop_serving()
+        if self.engine.started or not flush:
+            await self.engine.stop(flush=flush)
+        if self.robot_api is not None:
+            await self.robot_api.aclose()
+
+
+@asynccontextmanager
+async def _replica(
+    app: FastAPI,
+    settings: Settings,
+    db: AsyncEngine,
+    drive: Callable[[EventBus, Fence], Awaitable[_Driving]],
+) -> AsyncIterator[None]:
+    """This process as one replica: its readers' bus fed from the stream, its lease kept; it
+    drives the cars (`drive`) while it is the arbiter (docs/design.md, Replicas)."""
+    options, events = settings.replica, settings.events
+    assert settings.live.redis_url is not None  # replica_problem
+    stream = EventStream(
+        settings.live.redis_url, prefix=settings.live.redis_prefix, size=options.stream_size
+    )
+    lease = Lease(
+        db, name=app.state.site.name, me=options.id, url=options.advertise_url,
+        ttl_s=options.lease_ttl_s,
+    )  # fmt: skip
+    app.state.readers_bus = await stream.readers_bus(
+        queue_size=events.queue_size, replay_size=events.replay_size
+    )
+    app.state.engine = app.state.bus = None
+    app.state.stream = stream
+    app.state.forwarder = httpx.AsyncClient(timeout=options.forward_timeout_s)
+
+    class Term:
+        def __init__(self, driving: _Driving, appending: asyncio.Task[None], events: Any):
+            self.driving, self._appending, self._events = driving, appending, events
+
+        async def stop(self) -> None:
+            app.state.engine = app.state.bus = None
+            await self.driving.stop(flush=False)
+            await cancel_and_wait(self._appending)
+            with contextlib.suppress(TimeoutError):
+                async with asyncio.timeout(DRAIN_S):
+                    await stream.drain(self._events)
+
+    async def start_term(epoch: int) -> Term:
+        bus = EventBus(
+            queue_size=events.queue_size,
+            replay_size=events.replay_size,
+            epoch=await stream.next_id(),
+        )
+        async with contextlib.AsyncExitStack() as stack:
+            subscription = await stack.enter_async_context(bus.subscribe())
+            appending = asyncio.create_task(stream.append(subscription), name="stream-append")
+            stack.push_async_callback(cancel_and_wait, appending)
+            driving = await drive(bus, lease.fence(epoch))
+            stack.pop_all()  # started: the term owns them now
+        app.state.engine, app.state.bus = driving.engine, bus
+        return Term(driving, appending, subscription)
+
+    replica = Replica(lease=lease, settings=options, start_term=start_term)
+    app.state.replica = replica
+    tasks = Supervisor()
+    tasks.spawn("token-usage", app.state.authenticator.run)
+    tasks.spawn("event-feed", partial(stream.feed, app.state.readers_bus))
+    tasks.spawn("replica", replica.run)
+    app.state.tasks = tasks
+    try:
+        yield
+    finally:
+        await tasks.aclose()
+        await app.state.forwarder.aclose()
+        await stream.aclose()
 
 
 def create_app(
@@ -56,9 +154,50 @@ def create_app(
     options = adapter_options(settings)
     factory = adapter_factory or (lambda spec: open_adapter(spec, options=options))
 
+    async def drive(bus: EventBus, fence: Fence | None = None) -> _Driving:
+        """The engine on the database (a restart's or a takeover's rides restored), one
+        adapter per car, the robot API's queryables on zenoh: started, or nothing left."""
+        adapters = {spec.id: factory(spec) for spec in site.elevators}
+        engine = Engine(
+            site=site,
+            settings=settings,
+            sessionmaker=app.state.sessionmaker,
+            readers=app.state.readers,
+            bus=bus,
+            store=app.state.store,
+            adapters=adapters,
+            clock=clock or Clock(),
+            fence=fence,
+        )
+        driving = _Driving(engine, None)
+        session = app.state.zenoh_session
+        try:
+            if session is not None:
+                api = RobotApi(
+                    site_name=site.name,
+                    engine=engine,
+                    bus=bus,
+                    authenticator=app.state.authenticator,
+                    readers=app.state.readers,
+                    writer=app.state.sessionmaker,
+                    max_payload_bytes=settings.zenoh.max_payload_bytes,
+                )
+                driving.robot_api = ZenohApi(session, api, bus, list(adapters))
+                await driving.robot_api.start()
+            await engine.start()
+            if driving.robot_api is not None:
+                driving.robot_api.serve()
+        except BaseException:
+            await driving.stop(flush=False)
+            raise
+        return driving
+
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         database = settings.database
+        problem = replica_problem(settings)
+        if problem is not None:
+            raise RuntimeError(problem)
         db = create_engine(
             database.url,
             echo=database.echo,
@@ -69,61 +208,38 @@ def create_app(
         sessionmaker = create_sessionmaker(db)
         read_db = create_read_engine(database.url, echo=database.echo)
         readers = create_sessionmaker(read_db) if read_db is not None else sessionmaker
-        events = settings.events
-        bus = EventBus(queue_size=events.queue_size, replay_size=events.replay_size)
         live = store or (
             RedisStore(settings.live.redis_url, prefix=settings.live.redis_prefix)
             if settings.live.redis_url
             else MemoryStore()
         )
-        adapters: Mapping[str, ElevatorAdapter] = {
-            spec.id: factory(spec) for spec in site.elevators
-        }
-        engine = Engine(
-            site=site,
-            settings=settings,
-            sessionmaker=sessionmaker,
-            readers=readers,
-            bus=bus,
-            store=live,
-            adapters=adapters,
-            clock=clock or Clock(),
-        )
         authenticator = Authenticator(readers, writer=sessionmaker)
+        app.state.settings = settings
         app.state.sessionmaker = sessionmaker
         app.state.readers = readers
         app.state.authenticator = authenticator
-        app.state.bus = bus
         app.state.store = live
-        app.state.engine = engine
         app.state.site = site
+        app.state.replica = None
         own_session = zenoh_session is None and settings.zenoh.enabled
         session = open_session(settings.zenoh) if own_session else zenoh_session
-        robot_api = None
-        if session is not None:
-            api = RobotApi(
-                site_name=site.name,
-                engine=engine,
-                bus=bus,
-                authenticator=authenticator,
-                readers=readers,
-                writer=sessionmaker,
-                max_payload_bytes=settings.zenoh.max_payload_bytes,
-            )
-            robot_api = ZenohApi(session, api, bus, list(adapters))
-            await robot_api.start()
-        await engine.start()
-        engine.supervisor.spawn("token-usage", authenticator.run)
-        if robot_api is not None:
-            robot_api.serve()
+        app.state.zenoh_session = session
         try:
-            yield
+            if settings.replica.enabled:
+                async with _replica(app, settings, db, drive):
+                    yield
+            else:
+                events = settings.events
+                bus = EventBus(queue_size=events.queue_size, replay_size=events.replay_size)
+                app.state.bus = app.state.readers_bus = bus
+                driving = await drive(bus)
+                app.state.engine = driving.engine
+                driving.engine.supervisor.spawn("token-usage", authenticator.run)
+                try:
+                    yield
+                finally:
+                    await driving.stop()
         finally:
-            if robot_api is not None:
-                await robot_api.stop_serving()
-            await engine.stop()
-            if robot_api is not None:
-                await robot_api.aclose()
             if own_session and session is not None:
                 session.close()
             await authenticator.flush()
@@ -138,10 +254,18 @@ def create_app(
         description="Lets a fleet of robots share a building's elevators. See docs/api.md.",
         lifespan=lifespan,
     )
+    if settings.replica.enabled:  # inside the body limit (added later, so outside this)
+        app.add_middleware(
+            Forward,
+            replica=lambda: app.state.replica,
+            client=lambda: app.state.forwarder,
+        )
     errors.install(app)
     api = APIRouter(prefix="/api/v1")
     for router in (elevators_router, rides_router, robots_router, events_router):
         api.include_router(router)
+    if settings.replica.enabled:
+        api.include_router(replica_router)
     app.include_router(api)
 
     @app.get("/healthz", tags=["health"])
@@ -172,17 +296,39 @@ async def _readiness(app: FastAPI) -> tuple[dict[str, object], int]:
         checks["live_store"] = "ok"
     except Exception as exc:
         checks["live_store"] = f"error: {type(exc).__name__}: {exc}"
-    engine: Engine = app.state.engine
-    checks["engine"] = "ok" if engine.started else "not started"
-    for name, status in engine.supervisor.status().items():
+    replica: Replica | None = app.state.replica
+    engine: Engine | None = app.state.engine
+    tasks = dict(app.state.tasks.status()) if replica is not None else {}
+    if replica is not None:
+        try:
+            async with asyncio.timeout(2.0):
+                await app.state.stream.ping()
+            checks["event_stream"] = "ok"
+        except Exception as exc:
+            checks["event_stream"] = f"error: {type(exc).__name__}: {exc}"
+        # a standby serves by forwarding: it needs an arbiter to forward to
+        if not replica.is_arbiter and replica.arbiter_url is None:
+            checks["replica"] = "standby: no arbiter known"
+        else:
+            checks["replica"] = "ok"
+    if engine is not None:
+        checks["engine"] = "ok" if engine.started else "not started"
+        tasks |= engine.supervisor.status()
+    elif replica is None:
+        checks["engine"] = "not started"
+    for name, status in tasks.items():
         if status.state is not TaskState.running:
             checks[f"task:{name}"] = f"{status.state}: {status.last_error or 'ended'}"
-    if engine.outbox.last_error is not None:
-        checks["outbox"] = f"{engine.outbox.pending} rides not stored: {engine.outbox.last_error}"
-    if engine.outbox.failed:
-        checks["outbox_refused"] = f"{len(engine.outbox.failed)} rides refused by the database"
+    outbox = engine.outbox if engine is not None else None
+    if outbox is not None and outbox.last_error is not None:
+        checks["outbox"] = f"{outbox.pending} rides not stored: {outbox.last_error}"
+    if outbox is not None and outbox.failed:
+        checks["outbox_refused"] = f"{len(outbox.failed)} rides refused by the database"
     ready = all(v == "ok" for k, v in checks.items() if k != "outbox_refused")
-    return {"status": "ready" if ready else "not ready", "checks": checks}, 200 if ready else 503
+    body: dict[str, object] = {"status": "ready" if ready else "not ready", "checks": checks}
+    if replica is not None:
+        body["replica"] = replica.status()
+    return body, 200 if ready else 503
 
 
 def serve(settings: Settings, site: Site, *, host: str, port: int, emulate: bool = False) -> None:

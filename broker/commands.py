@@ -21,7 +21,7 @@ from sqlalchemy.ext.asyncio import AsyncSession
 
 from broker.audit.service import record
 from broker.auth import service as auth
-from broker.config import get_settings
+from broker.config import get_settings, replica_problem
 from broker.db import create_engine, create_sessionmaker, current_revision, upgrade_database
 from site_model import CommandError
 
@@ -252,6 +252,9 @@ def _serve(args: argparse.Namespace) -> int:
     if args.database_url:
         update["database"] = settings.database.model_copy(update={"url": args.database_url})
     settings = settings.model_copy(update=update)
+    problem = replica_problem(settings)
+    if problem is not None:
+        raise CommandError(problem)
     _run(upgrade_database(settings.database.url))
 
     from broker import app  # lazily: the app pulls in FastAPI and the whole broker

@@ -14,7 +14,7 @@ from functools import lru_cache
 from pathlib import Path
 from typing import Annotated, Literal
 
-from pydantic import BaseModel, Field
+from pydantic import BaseModel, Field, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 from broker.core.config import DispatchConfig, Policy
@@ -169,6 +169,42 @@ class ZenohSettings(_Group):
     )
 
 
+class ReplicaSettings(_Group):
+    """Several broker replicas on one PostgreSQL database and one Redis (docs/design.md,
+    Replicas): one of them, the site's arbiter, drives the cars; the others forward to it."""
+
+    enabled: bool = Field(default=False, description="run as one of several replicas")
+    id: str = Field(
+        default="", max_length=128, description="this replica's name, unique among replicas"
+    )
+    advertise_url: str = Field(
+        default="",
+        max_length=512,
+        description="http://host:port where the other replicas reach this one's REST API",
+    )
+    lease_ttl_s: float = Field(
+        default=5.0, gt=0, le=300, description="the arbiter's lease lasts this long unrenewed"
+    )
+    renew_s: float = Field(default=1.0, gt=0, le=60, description="the lease is renewed this often")
+    forward_timeout_s: float = Field(
+        default=10.0, gt=0, le=120, description="a request forwarded to the arbiter waits this long"
+    )
+    stream_size: int = Field(
+        default=10_000, ge=100, le=1_000_000, description="events the Redis stream keeps"
+    )
+
+    @model_validator(mode="after")
+    def _consistent(self) -> ReplicaSettings:
+        if self.enabled and not (self.id and self.advertise_url):
+            raise ValueError("replicas need an id and an advertise_url")
+        if self.lease_ttl_s < 4 * self.renew_s:
+            raise ValueError(
+                "lease_ttl_s must be at least 4 renew_s (the arbiter steps down "
+                "lease_ttl_s - 2 renew_s after its last renewal)"
+            )
+        return self
+
+
 class Settings(BaseSettings):
     model_config = SettingsConfigDict(
         env_prefix="BROKER_", env_nested_delimiter="__", extra="ignore"
@@ -184,6 +220,7 @@ class Settings(BaseSettings):
     emulator: EmulatorSettings = Field(default_factory=EmulatorSettings)
     events: EventSettings = Field(default_factory=EventSettings)
     zenoh: ZenohSettings = Field(default_factory=ZenohSettings)
+    replica: ReplicaSettings = Field(default_factory=ReplicaSettings)
 
 
 @lru_cache
@@ -210,6 +247,17 @@ def dispatch_config(settings: Settings) -> DispatchConfig:
         assign_tries=d.assign_tries,
         max_plan_rides=d.max_plan_rides,
     )
+
+
+def replica_problem(settings: Settings) -> str | None:
+    """Why these settings cannot run as a replica (None: they can, or replicas are off)."""
+    if not settings.replica.enabled:
+        return None
+    if not settings.database.url.startswith("postgresql"):
+        return "broker replicas need PostgreSQL: set BROKER_DATABASE__URL=postgresql+asyncpg://..."
+    if not settings.live.redis_url:
+        return "broker replicas need Redis for their events: set BROKER_LIVE__REDIS_URL"
+    return None
 
 
 def adapter_options(settings: Settings) -> AdapterOptions:

@@ -22,7 +22,7 @@ from __future__ import annotations
 import asyncio
 import logging
 import uuid
-from collections.abc import Callable, Mapping
+from collections.abc import Awaitable, Callable, Mapping
 from dataclasses import replace
 from functools import partial
 from typing import TypeVar
@@ -74,7 +74,10 @@ class Engine:
         store: LiveStore,
         adapters: Mapping[str, ElevatorAdapter],
         clock: Clock,
+        fence: Callable[[AsyncSession], Awaitable[None]] | None = None,
     ) -> None:
+        """`fence`: run in every ride-storing transaction before it commits (a replica's term
+        check, `broker.replicas.lease`)."""
         self.site = site
         self.settings = settings
         self.clock = clock
@@ -88,7 +91,7 @@ class Engine:
         self._adapters = dict(adapters)
         self._adapter_types = {spec.id: spec.adapter.type for spec in site.elevators}
         self._lock = asyncio.Lock()
-        self.outbox = Outbox(sessionmaker, on_stored=partial(bus.publish, "ride"))
+        self.outbox = Outbox(sessionmaker, on_stored=partial(bus.publish, "ride"), fence=fence)
         self.supervisor = Supervisor()
         self._commands: dict[str, asyncio.Queue[DeviceCommand]] = {
             car_id: asyncio.Queue() for car_id in self._adapters
@@ -134,13 +137,18 @@ class Engine:
         self.started = True
         log.info("engine started: %d cars, %d rides resumed", len(self._adapters), len(active))
 
-    async def stop(self) -> None:
+    async def stop(self, *, flush: bool = True) -> None:
+        """Stop driving the cars (tasks, then adapters), then store what is pending. Without
+        `flush` (a replica stepping down, its database perhaps unreachable) what is pending
+        is dropped: no request was answered for it, and the next arbiter starts from the
+        database."""
         await self.supervisor.aclose()
         for adapter in self._adapters.values():
             await adapter.aclose()
-        await self.outbox.flush()
-        await self._models.flush()
         self.started = False
+        if flush:
+            await self.outbox.flush()
+            await self._models.flush()
 
     # ------------------------------------------------------------------ use cases
 

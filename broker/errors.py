@@ -17,6 +17,7 @@ Two layers, one style each:
   while it is kept to be stored, 500 ``not_stored`` if the database refused it for good;
 - a database that is busy or unreachable (no connection within the pool's timeout, a lost
   connection): 503 ``storage_unavailable`` with ``Retry-After``, never a hang or a 500;
+- a replica with no arbiter to forward to (`NoArbiter`): 503 ``no_arbiter`` with ``Retry-After``;
 - request validation: 422 with ``fields``: one entry per bad field, its location and why.
 """
 
@@ -107,6 +108,13 @@ class UnknownKey(ApiError):
 
     def __init__(self, key: str) -> None:
         super().__init__(f"no robot API query at {key!r} (docs/robot-api.md lists them)")
+
+
+class NoArbiter(ApiError):
+    """A replica that does not drive the cars and cannot reach the one that does (HTTP 503,
+    ``Retry-After``): the request is not taken; re-send it (docs/design.md, Replicas)."""
+
+    status, code = 503, "no_arbiter"
 
 
 def error_body(code: str, message: str, **extra: object) -> dict[str, object]:
@@ -274,7 +282,7 @@ def install(app: FastAPI) -> None:
         headers = None
         if status == 401:
             headers = {"WWW-Authenticate": "Bearer"}
-        elif error["code"] == "storage_unavailable":
+        elif error["code"] in ("storage_unavailable", "no_arbiter"):
             headers = {"Retry-After": "1"}
         return JSONResponse({"error": error}, status, headers=headers)
 

@@ -6,6 +6,10 @@ an earlier one (as long as a process publishes fewer than a million events a sec
 and the wall clock does not step back across a restart), and an id tells whether it is one of
 this process's.
 
+Replicas (docs/design.md, Replicas): an arbiter's bus starts at the id after the last one in
+the shared Redis stream (`epoch`), so ids go on consecutively across takeovers; every replica's
+readers are served by a bus fed from that stream (`add`, the stream's ids as they are).
+
 `EventBus.publish` never blocks the broker: each subscriber has a bounded queue, and one that
 falls that far behind loses its oldest events (`Subscription.dropped` counts them; a reader
 sees the gap in the ids). The bus also keeps the last `replay_size` events, so that a reader
@@ -15,6 +19,7 @@ that reconnects with the id of the last event it saw gets the ones after it (`su
 from __future__ import annotations
 
 import asyncio
+import bisect
 import time
 from collections import deque
 from collections.abc import AsyncIterator
@@ -26,9 +31,19 @@ from typing import Any, Literal
 @dataclass(frozen=True, slots=True)
 class Event:
     id: int
-    kind: str  # "ride" (a core `Ride`, in wall time), "elevator" (a `CarSnapshot`), "alert"
+    # "ride" (a core `Ride`, in wall time), "elevator" (a `CarSnapshot`), "alert"; or any of
+    # them `Rendered` (a replica's stream)
+    kind: str
     at: float  # Unix time it was published
     data: Any = None
+
+
+@dataclass(frozen=True, slots=True)
+class Rendered:
+    """An event's data as the API shows it (JSON), from another replica (`add`)."""
+
+    json: str
+    robot_id: str | None  # whose ride it is (ride events)
 
 
 @dataclass(frozen=True, slots=True)
@@ -62,10 +77,13 @@ class Subscription:
 
 
 class EventBus:
-    def __init__(self, *, queue_size: int = 1000, replay_size: int = 10_000) -> None:
+    def __init__(
+        self, *, queue_size: int = 1000, replay_size: int = 10_000, epoch: int | None = None
+    ) -> None:
         self._queue_size = queue_size
         self._subscriptions: set[Subscription] = set()
-        self.epoch = time.time_ns() // 1000  # the first id of this process
+        # the first id of this process
+        self.epoch = time.time_ns() // 1000 if epoch is None else epoch
         self._last = self.epoch - 1
         self._history: deque[Event] = deque(maxlen=replay_size)
 
@@ -75,12 +93,18 @@ class EventBus:
         return self._last
 
     def publish(self, kind: str, data: Any) -> Event:
-        self._last += 1
-        event = Event(self._last, kind, time.time(), data)
+        event = Event(self._last + 1, kind, time.time(), data)
+        self.add(event)
+        return event
+
+    def add(self, event: Event) -> None:
+        """Publish an event numbered elsewhere (a replica's stream); ids only go up."""
+        if event.id <= self._last:
+            raise ValueError(f"event {event.id} is not after {self._last}")
+        self._last = event.id
         self._history.append(event)
         for subscription in self._subscriptions:
             subscription.offer(event)
-        return event
 
     def since(self, last_id: int) -> list[Event] | Missed:
         """The kept events after `last_id`, or why they are not all kept."""
@@ -89,7 +113,8 @@ class EventBus:
         oldest = self._history[0].id if self._history else self._last + 1
         if last_id < oldest - 1:
             return Missed("too_old", self._last - last_id)
-        return list(self._history)[len(self._history) - (self._last - last_id) :]
+        kept = list(self._history)  # ids increase, not always by one (`add`)
+        return kept[bisect.bisect_right(kept, last_id, key=lambda e: e.id) :]
 
     @asynccontextmanager
     async def subscribe(self, *, last_id: int | None = None) -> AsyncIterator[Subscription]:

@@ -10,6 +10,7 @@ from broker.audit.models import AuditRow
 from broker.auth.models import CredentialRow
 from broker.db import Base
 from broker.elevators.models import CarModelRow, ElevatorRow
+from broker.replicas.models import LeaseRow
 from broker.rides.models import RideRow, RideTransitionRow
 from broker.robots.models import RobotRow
 
@@ -19,6 +20,7 @@ __all__ = [
     "CarModelRow",
     "CredentialRow",
     "ElevatorRow",
+    "LeaseRow",
     "RideRow",
     "RideTransitionRow",
     "RobotRow",

@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import asyncio
 import logging
-from collections.abc import Callable
+from collections.abc import Awaitable, Callable
 from dataclasses import dataclass, field
 
 from sqlalchemy import exc as sa
@@ -28,7 +28,7 @@ from sqlalchemy.ext.asyncio import AsyncSession, async_sessionmaker
 from broker.core.ride import Ride
 from broker.rides import service as rides
 
-__all__ = ["NotStored", "Outbox", "is_transient"]
+__all__ = ["Fenced", "NotStored", "Outbox", "is_transient"]
 
 log = logging.getLogger(__name__)
 
@@ -42,8 +42,15 @@ class NotStored(Exception):
         self.transient = transient
 
 
+class Fenced(Exception):
+    """A replica whose term as arbiter is over tried to store (`broker.replicas.lease`): kept
+    pending like a transient error; the replica is stepping down and stops the outbox."""
+
+
 def is_transient(exc: BaseException) -> bool:
     """Worth retrying as it is: the database or the connection to it, not the data."""
+    if isinstance(exc, Fenced):
+        return True
     if isinstance(exc, sa.DBAPIError) and exc.connection_invalidated:
         return True
     return isinstance(
@@ -73,11 +80,13 @@ class Outbox:
         sessionmaker: async_sessionmaker[AsyncSession],
         *,
         on_stored: Callable[[Ride], object],
+        fence: Callable[[AsyncSession], Awaitable[None]] | None = None,
         backoff_initial_s: float = 0.05,
         backoff_max_s: float = 2.0,
     ) -> None:
         self._sessionmaker = sessionmaker
         self._on_stored = on_stored
+        self._fence = fence  # checked in each transaction before it commits (replicas)
         self._initial, self._max = backoff_initial_s, backoff_max_s
         self._pending = _Batch()
         self._wake = asyncio.Event()
@@ -182,6 +191,8 @@ class Outbox:
     async def _save(self, batch: list[Ride]) -> None:
         async with self._sessionmaker() as session:
             await rides.save_rides(session, batch, stored=self._stored)
+            if self._fence is not None:
+                await self._fence(session)
             await session.commit()
         if self._stored is not None:
             for ride in batch:

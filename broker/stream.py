@@ -29,12 +29,12 @@ from fastapi.responses import StreamingResponse
 
 from broker.auth.dependencies import require_robot_or_operator
 from broker.auth.service import Principal
+from broker.config import Settings
 from broker.elevators.schemas import ElevatorOut
-from broker.engine import Engine
 from broker.errors import ERROR_RESPONSES
-from broker.events import Event, EventBus, Missed
+from broker.events import Event, EventBus, Missed, Rendered
 from broker.rides.schemas import RideOut
-from broker.state import get_bus, get_engine
+from broker.state import get_readers_bus
 
 router = APIRouter(tags=["events"], responses=ERROR_RESPONSES)
 KINDS = ("ride", "elevator", "alert")
@@ -43,12 +43,19 @@ SEND_BUFFER = 32 * 1024  # bytes the socket (the kernel doubles it) and the tran
 log = logging.getLogger(__name__)
 
 
-def format_event(event: Event) -> str:
-    """The event as SSE, its data as the REST API shows the ride or the elevator."""
+def view_json(event: Event) -> str:
+    """The event's data as the REST API shows the ride, the elevator or the alert."""
+    if isinstance(event.data, Rendered):
+        return event.data.json
     if event.kind == "alert":  # already its view (`AlertOut`)
-        return f"id: {event.id}\nevent: alert\ndata: {event.data.model_dump_json()}\n\n"
+        return str(event.data.model_dump_json())
     view = RideOut.of(event.data) if event.kind == "ride" else ElevatorOut.of(event.data)
-    return f"id: {event.id}\nevent: {event.kind}\ndata: {view.model_dump_json()}\n\n"
+    return view.model_dump_json()
+
+
+def format_event(event: Event) -> str:
+    """The event as SSE."""
+    return f"id: {event.id}\nevent: {event.kind}\ndata: {view_json(event)}\n\n"
 
 
 def format_lagged(position: int, dropped: int | None, reason: str | None = None) -> str:
@@ -78,8 +85,9 @@ def _parse_id(value: str) -> int:
     return int(value) if value.isascii() and value.isdigit() else -1
 
 
-async def _keepalive_s(engine: Annotated[Engine, Depends(get_engine)]) -> float:
-    return engine.settings.events.keepalive_s
+async def _keepalive_s(request: Request) -> float:
+    settings: Settings = request.app.state.settings
+    return settings.events.keepalive_s
 
 
 @router.get(
@@ -89,7 +97,7 @@ async def _keepalive_s(engine: Annotated[Engine, Depends(get_engine)]) -> float:
 )
 async def events(
     request: Request,
-    bus: Annotated[EventBus, Depends(get_bus)],
+    bus: Annotated[EventBus, Depends(get_readers_bus)],
     principal: Annotated[Principal, Depends(require_robot_or_operator("viewer"))],
     keepalive_s: Annotated[float, Depends(_keepalive_s)],
     kinds: Annotated[list[Literal["ride", "elevator", "alert"]] | None, Query()] = None,
@@ -133,7 +141,7 @@ async def events(
                     yield f": keepalive\nid: {position}\n\n"
                     deadline = loop.time() + keepalive_s
                     continue
-                if event.id > position + 1:
+                if position and event.id > position + 1:  # 0: before a replica's 1st event
                     yield format_lagged(event.id - 1, event.id - position - 1)
                     deadline = loop.time() + keepalive_s
                 position = event.id

@@ -16,6 +16,7 @@ a full device takes the slot of a *stale* session (no HELLO yet, or no request a
 from __future__ import annotations
 
 import itertools
+import logging
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -36,6 +37,8 @@ from elevator_adapters.protocol import (
 )
 
 __all__ = ["COMMAND_LOG", "Device", "DeviceOptions", "DeviceSession"]
+
+log = logging.getLogger(__name__)
 
 COMMAND_LOG = 1000  # accepted commands kept in `Device.commands` (the oldest are dropped)
 
@@ -186,7 +189,10 @@ class Device:
         car = self.sim.car
         if req.verb is Verb.STATUS:
             return f"{req.id} ACK {self._state_fields()}"
-        self.commands.append((car.t, f"{req.verb} {' '.join(req.args)}".rstrip()))
+        command = f"{req.verb} {' '.join(req.args)}".rstrip()
+        self.commands.append((car.t, command))
+        # which connection sent what: two controllers driving one car at once show here
+        log.info("device %s: session %d: %s", self.elevator_id, session.id, command)
         if len(self.commands) >= 2 * COMMAND_LOG:
             del self.commands[:COMMAND_LOG]
         if req.verb is Verb.FLOOR:

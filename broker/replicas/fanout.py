@@ -1,0 +1,127 @@
+"""Every replica sees every event: the arbiter appends its bus's events to one Redis stream,
+each replica's readers' bus is fed from it.
+
+The stream ``<prefix>:events`` holds entries ``<event id>-0`` (so the stream's order is the
+ids' order and the ids are the same on every replica) with the fields ``kind``, ``at``,
+``robot`` (whose ride, for ride events) and ``view`` (the data as the REST API shows it). It
+keeps about `size` entries (``XADD ... MAXLEN ~``). A new arbiter numbers its events from the
+stream's last id + 1 (`next_id`), so readers see consecutive ids across a takeover; on an
+empty stream, from its bus's own epoch (microseconds of Unix time, `broker.events`), and a
+reader that was waiting for that first event is not told of a gap (its position was 0).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+from typing import Any
+
+import redis.asyncio as redis
+from redis.exceptions import RedisError, ResponseError
+
+from broker.events import Event, EventBus, Rendered, Subscription
+from broker.stream import view_json
+
+__all__ = ["EventStream"]
+
+log = logging.getLogger(__name__)
+
+BACKOFF_MAX_S = 2.0
+
+
+def _id(entry_id: str) -> int:
+    return int(entry_id.split("-", 1)[0])
+
+
+class EventStream:
+    def __init__(self, url: str, *, prefix: str, size: int) -> None:
+        self._redis = redis.from_url(
+            url, decode_responses=True, socket_timeout=5.0, socket_connect_timeout=2.0
+        )
+        self.key = f"{prefix}:events"
+        self._size = size
+
+    async def next_id(self) -> int | None:
+        """The id after the stream's last entry; None if the stream is empty."""
+        last: Any = await self._redis.xrevrange(self.key, count=1)
+        return _id(last[0][0]) + 1 if last else None
+
+    async def readers_bus(self, *, queue_size: int, replay_size: int) -> EventBus:
+        """A bus holding the stream's last `replay_size` events, for `feed`."""
+        entries: Any = (
+            await self._redis.xrevrange(self.key, count=replay_size) if replay_size else []
+        )
+        if not entries:  # nothing yet (or no replay): live events only
+            last = await self.next_id()
+            bus = EventBus(queue_size=queue_size, replay_size=replay_size, epoch=last)
+            return bus
+        entries.reverse()
+        bus = EventBus(queue_size=queue_size, replay_size=replay_size, epoch=_id(entries[0][0]))
+        for entry_id, fields in entries:
+            bus.add(_event(entry_id, fields))
+        return bus
+
+    async def feed(self, bus: EventBus) -> None:
+        """Add the stream's new entries to `bus`, until cancelled (Redis errors: retried)."""
+        position = f"{bus.last_id}-0"
+        delay = 0.05
+        while True:
+            try:
+                answer: Any = await self._redis.xread({self.key: position}, count=500, block=1000)
+            except (RedisError, OSError) as exc:
+                log.warning("event stream: %s; reading again in %.2f s", exc, delay)
+                await asyncio.sleep(delay)
+                delay = min(BACKOFF_MAX_S, delay * 2)
+                continue
+            delay = 0.05
+            for _, entries in answer:
+                for entry_id, fields in entries:
+                    position = entry_id
+                    if _id(entry_id) > bus.last_id:
+                        bus.add(_event(entry_id, fields))
+
+    async def append(self, subscription: Subscription) -> None:
+        """Append the subscription's events, in order, until cancelled (an arbiter's term)."""
+        while True:
+            await self._append(await subscription.next())
+
+    async def drain(self, subscription: Subscription) -> None:
+        """Append what the subscription still holds (a term that ends)."""
+        while not subscription.queue.empty():
+            await self._append(subscription.queue.get_nowait())
+
+    async def _append(self, event: Event) -> None:
+        """A Redis error is retried with the same event, so the order holds."""
+        fields: dict[Any, Any] = {
+            "kind": event.kind,
+            "at": repr(event.at),
+            "robot": event.data.robot_id if event.kind == "ride" else "",
+            "view": view_json(event),
+        }
+        delay = 0.05
+        while True:
+            try:
+                await self._redis.xadd(
+                    self.key, fields, id=f"{event.id}-0", maxlen=self._size, approximate=True
+                )
+                return
+            except ResponseError as exc:  # an id at or below the last: a later term's
+                log.error("event %d not appended to the stream: %s", event.id, exc)
+                return
+            except (RedisError, OSError) as exc:
+                log.warning("event stream: %s; appending again in %.2f s", exc, delay)
+                await asyncio.sleep(delay)
+                delay = min(BACKOFF_MAX_S, delay * 2)
+
+    async def ping(self) -> None:
+        await self._redis.ping()
+
+    async def aclose(self) -> None:
+        await self._redis.aclose()
+
+
+def _event(entry_id: str, fields: dict[str, str]) -> Event:
+    robot = fields.get("robot") or None
+    return Event(
+        _id(entry_id), fields["kind"], float(fields["at"]), Rendered(fields["view"], robot)
+    )

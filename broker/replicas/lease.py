@@ -1,0 +1,106 @@
+"""The arbiter's lease: a row of `replica_leases`, taken and renewed on the database's clock.
+
+Every statement compares ``expires_at`` with PostgreSQL's ``clock_timestamp()``, so the
+replicas' own clocks never decide who holds the lease. A term starts with `acquire` (only a
+lapsed or never-held lease is taken; its `epoch` grows by one) and lasts as long as `renew`
+succeeds before ``expires_at``. `fence` checks, inside a transaction that writes, that the term
+still holds the lease and locks the row (``FOR SHARE``) until that transaction ends, so a
+successor's `acquire` waits for it: nothing of an old term is committed after a new term began.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from datetime import datetime
+
+from sqlalchemy import text
+from sqlalchemy.ext.asyncio import AsyncEngine, AsyncSession
+
+from broker.outbox import Fenced
+
+__all__ = ["Holder", "Lease"]
+
+_ACQUIRE = text("""
+INSERT INTO replica_leases AS l (name, holder, url, epoch, expires_at)
+VALUES (:name, :me, :url, 1, clock_timestamp() + make_interval(secs => :ttl))
+ON CONFLICT (name) DO UPDATE
+SET holder = :me, url = :url, epoch = l.epoch + 1, expires_at = EXCLUDED.expires_at
+WHERE l.expires_at <= clock_timestamp()
+RETURNING epoch
+""")
+_RENEW = text("""
+UPDATE replica_leases SET expires_at = clock_timestamp() + make_interval(secs => :ttl)
+WHERE name = :name AND holder = :me AND epoch = :epoch AND expires_at > clock_timestamp()
+RETURNING epoch
+""")
+_RELEASE = text("""
+UPDATE replica_leases SET expires_at = clock_timestamp()
+WHERE name = :name AND holder = :me AND epoch = :epoch
+""")
+_CURRENT = text("""
+SELECT holder, url, epoch, expires_at, expires_at > clock_timestamp() AS live
+FROM replica_leases WHERE name = :name
+""")
+_FENCE = text("""
+SELECT 1 FROM replica_leases
+WHERE name = :name AND holder = :me AND epoch = :epoch AND expires_at > clock_timestamp()
+FOR SHARE
+""")
+
+
+@dataclass(frozen=True, slots=True)
+class Holder:
+    holder: str
+    url: str
+    epoch: int
+    expires_at: datetime
+    live: bool  # not expired by the database's clock
+
+
+class Lease:
+    """The lease `name` (a site's), as replica `me` (reachable at `url`) sees it."""
+
+    def __init__(self, engine: AsyncEngine, *, name: str, me: str, url: str, ttl_s: float):
+        if engine.dialect.name != "postgresql":
+            raise ValueError("broker replicas need PostgreSQL (BROKER_DATABASE__URL)")
+        self._engine = engine
+        self.name, self.me, self.url, self.ttl_s = name, me, url, ttl_s
+
+    async def acquire(self) -> int | None:
+        """Start a term if the lease is free: its epoch, else None."""
+        params = {"name": self.name, "me": self.me, "url": self.url, "ttl": self.ttl_s}
+        async with self._engine.begin() as connection:
+            return (await connection.execute(_ACQUIRE, params)).scalar_one_or_none()
+
+    async def renew(self, epoch: int) -> bool:
+        """Extend term `epoch` by the TTL from now; False if it is over (lapsed or taken)."""
+        params = {"name": self.name, "me": self.me, "epoch": epoch, "ttl": self.ttl_s}
+        async with self._engine.begin() as connection:
+            return (await connection.execute(_RENEW, params)).scalar_one_or_none() is not None
+
+    async def release(self, epoch: int) -> None:
+        """End term `epoch` now, so that another replica may take over at once."""
+        async with self._engine.begin() as connection:
+            await connection.execute(_RELEASE, {"name": self.name, "me": self.me, "epoch": epoch})
+
+    async def current(self) -> Holder | None:
+        async with self._engine.connect() as connection:
+            row = (await connection.execute(_CURRENT, {"name": self.name})).one_or_none()
+        return None if row is None else Holder(*row)
+
+    def fence(self, epoch: int) -> _Fence:
+        return _Fence(self, epoch)
+
+
+class _Fence:
+    """`await fence(session)` in a writing transaction: raise `Fenced` unless term `epoch`
+    still holds the lease; else the row stays share-locked until the transaction ends."""
+
+    def __init__(self, lease: Lease, epoch: int) -> None:
+        self._lease, self._epoch = lease, epoch
+
+    async def __call__(self, session: AsyncSession) -> None:
+        lease = self._lease
+        params = {"name": lease.name, "me": lease.me, "epoch": self._epoch}
+        if (await session.execute(_FENCE, params)).first() is None:
+            raise Fenced(f"replica {lease.me}: term {self._epoch} of {lease.name} is over")
