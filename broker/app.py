@@ -14,7 +14,6 @@ from collections.abc import AsyncIterator, Awaitable, Callable
 from contextlib import asynccontextmanager
 from dataclasses import dataclass
 from functools import partial
-from typing import Any
 
 import httpx
 import zenoh
@@ -29,7 +28,7 @@ from broker.config import Settings, adapter_options, replica_problem
 from broker.db import create_engine, create_read_engine, create_sessionmaker
 from broker.elevators.router import router as elevators_router
 from broker.engine import Engine
-from broker.events import EventBus
+from broker.events import EventBus, Subscription
 from broker.live import LiveStore, MemoryStore, RedisStore
 from broker.replicas.fanout import EventStream
 from broker.replicas.forward import Forward
@@ -97,8 +96,15 @@ async def _replica(
     app.state.forwarder = httpx.AsyncClient(timeout=options.forward_timeout_s)
 
     class Term:
-        def __init__(self, driving: _Driving, appending: asyncio.Task[None], events: Any):
+        def __init__(
+            self,
+            driving: _Driving,
+            appending: asyncio.Task[None],
+            events: Subscription,
+            stack: contextlib.AsyncExitStack,
+        ) -> None:
             self.driving, self._appending, self._events = driving, appending, events
+            self._stack = stack  # holds the subscription
 
         async def stop(self) -> None:
             app.state.engine = app.state.bus = None
@@ -107,6 +113,7 @@ async def _replica(
             with contextlib.suppress(TimeoutError):
                 async with asyncio.timeout(DRAIN_S):
                     await stream.drain(self._events)
+            await self._stack.aclose()
 
     async def start_term(epoch: int) -> Term:
         bus = EventBus(
@@ -114,14 +121,17 @@ async def _replica(
             replay_size=events.replay_size,
             epoch=await stream.next_id(),
         )
-        async with contextlib.AsyncExitStack() as stack:
+        stack = contextlib.AsyncExitStack()
+        try:
             subscription = await stack.enter_async_context(bus.subscribe())
             appending = asyncio.create_task(stream.append(subscription), name="stream-append")
             stack.push_async_callback(cancel_and_wait, appending)
             driving = await drive(bus, lease.fence(epoch))
-            stack.pop_all()  # started: the term owns them now
+        except BaseException:
+            await stack.aclose()
+            raise
         app.state.engine, app.state.bus = driving.engine, bus
-        return Term(driving, appending, subscription)
+        return Term(driving, appending, subscription, stack)
 
     replica = Replica(lease=lease, settings=options, start_term=start_term)
     app.state.replica = replica

@@ -48,14 +48,10 @@ class EventStream:
 
     async def readers_bus(self, *, queue_size: int, replay_size: int) -> EventBus:
         """A bus holding the stream's last `replay_size` events, for `feed`."""
-        entries: Any = (
-            await self._redis.xrevrange(self.key, count=replay_size) if replay_size else []
-        )
-        if not entries:  # nothing yet (or no replay): live events only
-            last = await self.next_id()
-            bus = EventBus(queue_size=queue_size, replay_size=replay_size, epoch=last)
-            return bus
-        entries.reverse()
+        count = max(replay_size, 1)
+        entries: Any = list(reversed(await self._redis.xrevrange(self.key, count=count)))
+        if not entries:  # no event yet: the first one comes after 0 (`stream.py`: no gap)
+            return EventBus(queue_size=queue_size, replay_size=replay_size, epoch=1)
         bus = EventBus(queue_size=queue_size, replay_size=replay_size, epoch=_id(entries[0][0]))
         for entry_id, fields in entries:
             bus.add(_event(entry_id, fields))

@@ -117,6 +117,7 @@ class Replica:
             self.arbiter = await self._bounded(self._lease.current())
             self.last_error = None
         except (TimeoutError, SQLAlchemyError, OSError) as exc:
+            self.arbiter = None  # not known now: forward nothing to a guess
             self.last_error = f"{type(exc).__name__}: {exc}".strip()
             log.warning("replica %s: lease: %s", self.id, self.last_error)
 

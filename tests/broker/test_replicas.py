@@ -415,6 +415,11 @@ async def _scene(pg_url: str, tmp_path: Path, *, a_database_url: str | None = No
             await client.aclose()
 
 
+async def _arbiter_seen_by(replica: Process, arbiter: str) -> bool:
+    status = await replica.status()
+    return status is not None and (status["arbiter"] or {}).get("id") == arbiter
+
+
 async def _is(value, expected) -> bool:
     return (await value) == expected
 
@@ -439,14 +444,32 @@ async def _ride_on(scene: Scene, robot: httpx.AsyncClient, ride: dict) -> dict:
     entered = {"progress": "entered"}
     answer = await _retrying(robot, "POST", f"/api/v1/rides/{ride['id']}/progress", json=entered)
     assert answer.json()["state"] == "riding", answer.text
-    await wait_for(lambda: scene.door_open_at("2"), within_s=60)
-    seen = {"observation": "door_opening"}
     url = f"/api/v1/rides/{ride['id']}"
-    answer = await _retrying(robot, "POST", f"{url}/observations", json=seen)
+    for _ in range(10):  # a car the broker cannot yet verify: told to stay, it probes
+        await wait_for(lambda: scene.door_open_at("2"), within_s=60)
+        seen = {"observation": "door_opening"}
+        answer = await _retrying(robot, "POST", f"{url}/observations", json=seen)
+        if answer.json()["instruction"] == "exit":
+            break
+        assert answer.json()["instruction"] == "stay_in_car", answer.text
+        await wait_for(lambda: _true(scene.car().door_fraction < 0.05), within_s=60)
+        seen = {"observation": "door_closed"}
+        answer = await _retrying(robot, "POST", f"{url}/observations", json=seen)
     assert answer.json()["instruction"] == "exit", answer.text
     answer = await _retrying(robot, "POST", f"{url}/progress", json={"progress": "exited"})
     assert answer.json()["state"] == "completed", answer.text
     return answer.json()
+
+
+async def _get(base: str, token: str, path: str) -> dict:
+    headers = {"Authorization": f"Bearer {token}"}
+    async with httpx.AsyncClient(base_url=base, headers=headers, timeout=15) as client:
+        return (await _retrying(client, "GET", path)).json()
+
+
+def _squeeze(states: list[str]) -> list[str]:
+    """The states without repeats in a row (a change that kept the state: a door seen)."""
+    return [s for i, s in enumerate(states) if i == 0 or states[i - 1] != s]
 
 
 def _states(events: list[dict], ride_id: str) -> list[str]:
@@ -473,17 +496,20 @@ async def test_kill_the_arbiter_mid_ride_the_standby_takes_over_and_the_ride_com
                       f"(lease ttl {TTL_S} s, renew {RENEW_S} s)")  # fmt: skip
                 done = await _ride_on(scene, robot, ride)
             await wait_for(lambda: _true("completed" in _states(events, ride["id"])))
+            history = (await _get(scene.b.url, scene.admin, f"/api/v1/rides/{ride['id']}"))[
+                "history"
+            ]
         finally:  # an open stream would keep b from stopping
             reading.cancel()
             with contextlib.suppress(asyncio.CancelledError):
                 await reading
-    states = [t["to"] for t in done["history"]]
-    assert states[-3:] == ["arrived", "alighting", "completed"] or states[-1] == "completed"
-    assert len(states) == len(set(states))  # no transition twice
-    # the standby's stream saw every transition, in order, ids increasing
-    seen = _states(events, ride["id"])
-    assert seen == [s for s in states if s in seen] and seen[-1] == "completed"
-    assert "riding" in seen
+    assert done["state"] == "completed"
+    # stored once each, in order, nothing lost across the takeover ...
+    assert [h["seq"] for h in history] == list(range(len(history)))
+    states = [h["to_state"] for h in history]
+    assert states[-1] == "completed" and "riding" in states
+    # ... and the standby's stream saw every change, in order, ids increasing
+    assert _squeeze(_states(events, ride["id"])) == _squeeze(states)
     ids = [e["id"] for e in events]
     assert ids == sorted(ids) and len(set(ids)) == len(ids)
     assert device.violations() == []
@@ -516,8 +542,7 @@ async def test_an_arbiter_cut_from_postgresql_steps_down_and_the_other_takes_ove
                       f"b took over {took:.2f} s later (ttl {TTL_S} s)")  # fmt: skip
                 done = await _ride_on(scene, robot, ride)
                 proxy.heal()
-                await wait_for(lambda: _is(scene.a.role(), "standby"), within_s=30)
-                status = await scene.a.status()
-                assert status is not None and status["arbiter"]["id"] == "b"
+                await wait_for(lambda: _arbiter_seen_by(scene.a, "b"), within_s=30)
+                assert await scene.a.role() == "standby"
     assert done["state"] == "completed"
     assert device.violations() == []
