@@ -351,9 +351,13 @@ async def _retrying(client: httpx.AsyncClient, method: str, url: str, **kw) -> h
     raise AssertionError(f"{method} {url}: still 503 after 200 tries")
 
 
-async def _read_events(url: str, token: str, into: list[dict]) -> None:
+async def _read_events(
+    url: str, token: str, into: list[dict], *, last_event_id: int | None = None
+) -> None:
     """The ride events of the SSE stream at `url`, appended to `into` (until cancelled)."""
     headers = {"Authorization": f"Bearer {token}"}
+    if last_event_id is not None:
+        headers["Last-Event-ID"] = str(last_event_id)
     stream = f"{url}/api/v1/events?kinds=ride"
     async with (
         httpx.AsyncClient(timeout=None) as client,
@@ -526,11 +530,15 @@ async def test_an_arbiter_cut_from_postgresql_steps_down_and_the_other_takes_ove
         async with (
             _device_log() as device,
             _scene(pg_url, tmp_path, a_database_url=cut_url) as scene,
-        ):
-            headers = {"Authorization": f"Bearer {scene.robot}"}
-            async with httpx.AsyncClient(
-                base_url=scene.b.url, headers=headers, timeout=15
-            ) as robot:
+            httpx.AsyncClient(
+                base_url=scene.b.url, headers={"Authorization": f"Bearer {scene.robot}"},
+                timeout=15,
+            ) as robot,
+        ):  # fmt: skip
+            on_b: list[dict] = []
+            on_a: list[dict] = []
+            reading = asyncio.create_task(_read_events(scene.b.url, scene.admin, on_b))
+            try:
                 ride = await _board(scene, robot)
                 proxy.cut()
                 cut = time.monotonic()
@@ -541,8 +549,104 @@ async def test_an_arbiter_cut_from_postgresql_steps_down_and_the_other_takes_ove
                 print(f"\ncut from PostgreSQL: a stepped down {stepped_down:.2f} s later, "
                       f"b took over {took:.2f} s later (ttl {TTL_S} s)")  # fmt: skip
                 done = await _ride_on(scene, robot, ride)
+                await wait_for(lambda: _true("completed" in _states(on_b, ride["id"])))
                 proxy.heal()
                 await wait_for(lambda: _arbiter_seen_by(scene.a, "b"), within_s=30)
                 assert await scene.a.role() == "standby"
+                # a's stream, from before the first event b's showed: the same events, ids
+                since = on_b[0]["id"] - 1
+                replaying = asyncio.create_task(
+                    _read_events(scene.a.url, scene.admin, on_a, last_event_id=since)
+                )
+                try:
+                    await wait_for(lambda: _true(len(on_a) >= len(on_b)))
+                finally:
+                    replaying.cancel()
+                    with contextlib.suppress(asyncio.CancelledError):
+                        await replaying
+            finally:  # an open stream would keep b from stopping
+                reading.cancel()
+                with contextlib.suppress(asyncio.CancelledError):
+                    await reading
+    assert on_a[: len(on_b)] == on_b
     assert done["state"] == "completed"
     assert device.violations() == []
+
+
+# ---------------------------------------------------------------- forwarding, in process
+
+
+class _Standby:
+    """What `Forward` reads of a replica: a standby that knows `arbiter_url`."""
+
+    def __init__(self, arbiter_url: str | None) -> None:
+        self.id, self.is_arbiter, self.arbiter_url = "b", False, arbiter_url
+
+
+def _forwarding(arbiter_url: str | None, arbiter: httpx.AsyncBaseTransport) -> httpx.AsyncClient:
+    """A client of a standby whose requests `Forward` sends to the app behind `arbiter`."""
+    from starlette.applications import Starlette
+    from starlette.responses import PlainTextResponse
+    from starlette.routing import Route
+
+    from broker.replicas.forward import Forward
+
+    async def local(_request) -> PlainTextResponse:
+        return PlainTextResponse("answered locally", 299)
+
+    standby = Starlette(routes=[Route("/{path:path}", local, methods=["GET", "POST"])])
+    forwarder = httpx.AsyncClient(transport=arbiter)
+    app = Forward(standby, replica=lambda: _Standby(arbiter_url), client=lambda: forwarder)
+    return httpx.AsyncClient(transport=httpx.ASGITransport(app=app), base_url="http://standby")
+
+
+async def _echo(request) -> object:
+    from starlette.responses import JSONResponse
+
+    body = {
+        "method": request.method,
+        "url": str(request.url),
+        "authorization": request.headers.get("authorization"),
+        "forwarded_by": request.headers.get("x-broker-forwarded-by"),
+        "body": (await request.body()).decode(),
+    }
+    return JSONResponse(body, 201, headers={"Retry-After": "7"})
+
+
+def _arbiter_app() -> httpx.ASGITransport:
+    from starlette.applications import Starlette
+    from starlette.routing import Route
+
+    return httpx.ASGITransport(
+        app=Starlette(routes=[Route("/{path:path}", _echo, methods=["GET", "POST"])])
+    )
+
+
+async def test_a_standby_forwards_the_request_as_it_came_and_the_answer_as_it_is() -> None:
+    async with _forwarding("http://arbiter:8000", _arbiter_app()) as client:
+        answer = await client.post(
+            "/api/v1/rides?x=1", content=b'{"a": 1}', headers={"Authorization": "Bearer t"}
+        )
+        assert answer.status_code == 201 and answer.headers["Retry-After"] == "7"
+        assert answer.json() == {
+            "method": "POST",
+            "url": "http://arbiter:8000/api/v1/rides?x=1",
+            "authorization": "Bearer t",
+            "forwarded_by": "b",
+            "body": '{"a": 1}',
+        }
+        # the event stream, the replica's status and what is not the API: answered locally
+        for path in ("/api/v1/events", "/api/v1/replica", "/readyz"):
+            assert (await client.get(path)).status_code == 299
+
+
+@pytest.mark.parametrize("case", ["no arbiter", "already forwarded", "arbiter down"])
+async def test_a_standby_with_no_arbiter_to_reach_answers_503_no_arbiter(case: str) -> None:
+    url = None if case == "no arbiter" else f"http://127.0.0.1:{free_port()}"
+    transport = _arbiter_app() if case == "already forwarded" else httpx.AsyncHTTPTransport()
+    headers = {"X-Broker-Forwarded-By": "a"} if case == "already forwarded" else {}
+    async with _forwarding(url, transport) as client:
+        answer = await client.post("/api/v1/rides", json={}, headers=headers)
+    assert answer.status_code == 503
+    assert answer.headers["Retry-After"] == "1"
+    assert answer.json()["error"]["code"] == "no_arbiter"
