@@ -49,7 +49,8 @@ class EventStream:
     async def readers_bus(self, *, queue_size: int, replay_size: int) -> EventBus:
         """A bus holding the stream's last `replay_size` events, for `feed`."""
         count = max(replay_size, 1)
-        entries: Any = list(reversed(await self._redis.xrevrange(self.key, count=count)))
+        newest: Any = await self._redis.xrevrange(self.key, count=count)
+        entries = list(reversed(newest))
         if not entries:  # no event yet: the first one comes after 0 (`stream.py`: no gap)
             return EventBus(queue_size=queue_size, replay_size=replay_size, epoch=1)
         bus = EventBus(queue_size=queue_size, replay_size=replay_size, epoch=_id(entries[0][0]))
