@@ -293,29 +293,25 @@ def create_app(
 
 
 async def _readiness(app: FastAPI) -> tuple[dict[str, object], int]:
-    checks: dict[str, str] = {}
-    try:
-        async with asyncio.timeout(2.0), app.state.sessionmaker() as session:
+    async def database() -> None:
+        async with app.state.sessionmaker() as session:
             await session.execute(text("SELECT 1"))
-        checks["database"] = "ok"
-    except Exception as exc:
-        checks["database"] = f"error: {type(exc).__name__}: {exc}"
-    try:
-        async with asyncio.timeout(2.0):
-            await app.state.store.ping()
-        checks["live_store"] = "ok"
-    except Exception as exc:
-        checks["live_store"] = f"error: {type(exc).__name__}: {exc}"
+
     replica: Replica | None = app.state.replica
     engine: Engine | None = app.state.engine
-    tasks = dict(app.state.tasks.status()) if replica is not None else {}
+    probes = {"database": database, "live_store": app.state.store.ping}
     if replica is not None:
+        probes["event_stream"] = app.state.stream.ping
+    checks: dict[str, str] = {}
+    for name, probe in probes.items():
         try:
             async with asyncio.timeout(2.0):
-                await app.state.stream.ping()
-            checks["event_stream"] = "ok"
+                await probe()
+            checks[name] = "ok"
         except Exception as exc:
-            checks["event_stream"] = f"error: {type(exc).__name__}: {exc}"
+            checks[name] = f"error: {type(exc).__name__}: {exc}"
+    tasks = dict(app.state.tasks.status()) if replica is not None else {}
+    if replica is not None:
         # a standby serves by forwarding: it needs an arbiter to forward to
         if not replica.is_arbiter and replica.arbiter_url is None:
             checks["replica"] = "standby: no arbiter known"

@@ -240,8 +240,11 @@ async def test_a_replica_that_stops_releases_its_lease_to_the_next(migrated: str
 class Process:
     """One `elevator-broker serve` replica."""
 
-    def __init__(self, name: str, database_url: str, site_file: Path, prefix: str) -> None:
+    def __init__(
+        self, name: str, database_url: str, site_file: Path, prefix: str, *, zenoh: bool = False
+    ) -> None:
         self.name, self.port = name, free_port()
+        self.zenoh = f"tcp/127.0.0.1:{free_port()}" if zenoh else None
         self.url = f"http://127.0.0.1:{self.port}"
         self.database_url, self.site_file, self.prefix = database_url, site_file, prefix
         self.process: asyncio.subprocess.Process | None = None
@@ -250,7 +253,8 @@ class Process:
         env = {
             **os.environ,
             "BROKER_LEASES__TTL_S": "300",  # the robot's lease: no heartbeats needed here
-            "BROKER_ZENOH__ENABLED": "false",
+            "BROKER_ZENOH__ENABLED": "true" if self.zenoh else "false",
+            "BROKER_ZENOH__LISTEN": json.dumps([self.zenoh]),
             "BROKER_LIVE__REDIS_URL": REDIS_URL,
             "BROKER_LIVE__REDIS_PREFIX": self.prefix,
             "BROKER_REPLICA__ENABLED": "true",
@@ -393,7 +397,9 @@ class Scene:
 
 
 @contextlib.asynccontextmanager
-async def _scene(pg_url: str, tmp_path: Path, *, a_database_url: str | None = None):
+async def _scene(
+    pg_url: str, tmp_path: Path, *, a_database_url: str | None = None, zenoh: bool = False
+):
     await upgrade_database(pg_url)
     admin = await make_token(pg_url)
     robot = await make_token(pg_url, robot="amr-1")
@@ -401,8 +407,8 @@ async def _scene(pg_url: str, tmp_path: Path, *, a_database_url: str | None = No
     async with emulated_site(SITE) as (emulator, site):
         site_file = tmp_path / "site.yaml"
         site_file.write_text(yaml.safe_dump(site.model_dump(mode="json", exclude={"base_dir"})))
-        a = Process("a", a_database_url or pg_url, site_file, prefix)
-        b = Process("b", pg_url, site_file, prefix)
+        a = Process("a", a_database_url or pg_url, site_file, prefix, zenoh=zenoh)
+        b = Process("b", pg_url, site_file, prefix, zenoh=zenoh)
         try:
             await a.start(tmp_path)
             await wait_for(lambda: _is(a.role(), "arbiter"), within_s=30)
@@ -571,6 +577,35 @@ async def test_an_arbiter_cut_from_postgresql_steps_down_and_the_other_takes_ove
     assert on_a[: len(on_b)] == on_b
     assert done["state"] == "completed"
     assert device.violations() == []
+
+
+@pytest.mark.slow
+async def test_on_zenoh_only_the_arbiter_answers_and_after_a_kill_the_next_one_does(
+    pg_url: str, tmp_path: Path
+) -> None:
+    import zenoh
+
+    from site_model import keys
+
+    from .test_robot_api import ask
+
+    async with _scene(pg_url, tmp_path, zenoh=True) as scene:
+        config = {  # a robot's peer, connected to both replicas
+            "mode": "peer",
+            "connect": {"endpoints": [scene.a.zenoh, scene.b.zenoh]},
+            "scouting": {"multicast": {"enabled": False}},
+        }
+        session = zenoh.open(zenoh.Config.from_json5(json.dumps(config)))
+        try:
+            beat = f"{keys.api_prefix(SITE.name)}/robots/amr-1/heartbeat"
+            ok, answer = await ask(session, beat, b"", scene.robot)  # exactly one reply: a's
+            assert ok and answer["robot_id"] == "amr-1"
+            scene.a.kill()
+            await wait_for(lambda: _is(scene.b.role(), "arbiter"), within_s=30)
+            ok, answer = await ask(session, beat, b"", scene.robot)  # b's
+            assert ok and answer["robot_id"] == "amr-1"
+        finally:
+            session.close()
 
 
 # ---------------------------------------------------------------- forwarding, in process
