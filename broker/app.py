@@ -8,48 +8,48 @@ built at import time.
 from __future__ import annotations
 
 import asyncio
-import contextlib
+import gc
 import logging
 from collections.abc import AsyncIterator, Awaitable, Callable
 from contextlib import asynccontextmanager
 from dataclasses import dataclass
-from functools import partial
 
-import httpx
 import zenoh
 from fastapi import APIRouter, FastAPI
 from fastapi.responses import JSONResponse
 from sqlalchemy import text
-from sqlalchemy.ext.asyncio import AsyncEngine, AsyncSession
+from sqlalchemy.ext.asyncio import AsyncSession
 
 from broker import errors
 from broker.auth.authenticator import Authenticator
+from broker.bridges.mqtt import MqttBridge
 from broker.config import Settings, adapter_options, replica_problem
+from broker.core.ride import Ride
 from broker.db import create_engine, create_read_engine, create_sessionmaker
 from broker.elevators.router import router as elevators_router
 from broker.engine import Engine
-from broker.events import EventBus, Subscription
+from broker.events import EventBus
 from broker.live import LiveStore, MemoryStore, RedisStore
-from broker.replicas.fanout import EventStream
 from broker.replicas.forward import Forward
-from broker.replicas.lease import Lease
+from broker.replicas.process import replica_process
 from broker.replicas.replica import Replica
 from broker.replicas.router import router as replica_router
 from broker.rides.router import router as rides_router
+from broker.rides.service import active_rides
 from broker.robot_api.service import RobotApi
 from broker.robot_api.transport import ZenohApi, open_session
 from broker.robots.router import router as robots_router
+from broker.snapshots import CarSnapshot
 from broker.stream import router as events_router
 from elevator_adapters.base import ElevatorAdapter
 from elevator_adapters.factory import open_adapter
-from fleet_tasks import Clock, Supervisor, TaskState, cancel_and_wait
+from fleet_tasks import Clock, TaskState
 from site_model import ElevatorSpec, Site
 
 log = logging.getLogger(__name__)
 
 AdapterFactory = Callable[[ElevatorSpec], ElevatorAdapter]
 Fence = Callable[[AsyncSession], Awaitable[None]]
-DRAIN_S = 0.5  # a term that ends gives its last events this long to reach the stream
 
 
 @dataclass
@@ -70,84 +70,6 @@ class _Driving:
             await self.robot_api.aclose()
 
 
-@asynccontextmanager
-async def _replica(
-    app: FastAPI,
-    settings: Settings,
-    db: AsyncEngine,
-    drive: Callable[[EventBus, Fence], Awaitable[_Driving]],
-) -> AsyncIterator[None]:
-    """This process as one replica: its readers' bus fed from the stream, its lease kept; it
-    drives the cars (`drive`) while it is the arbiter (docs/design.md, Replicas)."""
-    options, events = settings.replica, settings.events
-    assert settings.live.redis_url is not None  # replica_problem
-    stream = EventStream(
-        settings.live.redis_url, prefix=settings.live.redis_prefix, size=options.stream_size
-    )
-    lease = Lease(
-        db, name=app.state.site.name, me=options.id, url=options.advertise_url,
-        ttl_s=options.lease_ttl_s,
-    )  # fmt: skip
-    app.state.readers_bus = await stream.readers_bus(
-        queue_size=events.queue_size, replay_size=events.replay_size
-    )
-    app.state.engine = app.state.bus = None
-    app.state.stream = stream
-    app.state.forwarder = httpx.AsyncClient(timeout=options.forward_timeout_s)
-
-    class Term:
-        def __init__(
-            self,
-            driving: _Driving,
-            appending: asyncio.Task[None],
-            events: Subscription,
-            stack: contextlib.AsyncExitStack,
-        ) -> None:
-            self.driving, self._appending, self._events = driving, appending, events
-            self._stack = stack  # holds the subscription
-
-        async def stop(self) -> None:
-            app.state.engine = app.state.bus = None
-            await self.driving.stop(flush=False)
-            await cancel_and_wait(self._appending)
-            with contextlib.suppress(TimeoutError):
-                async with asyncio.timeout(DRAIN_S):
-                    await stream.drain(self._events)
-            await self._stack.aclose()
-
-    async def start_term(epoch: int) -> Term:
-        bus = EventBus(
-            queue_size=events.queue_size,
-            replay_size=events.replay_size,
-            epoch=await stream.next_id(),
-        )
-        stack = contextlib.AsyncExitStack()
-        try:
-            subscription = await stack.enter_async_context(bus.subscribe())
-            appending = asyncio.create_task(stream.append(subscription), name="stream-append")
-            stack.push_async_callback(cancel_and_wait, appending)
-            driving = await drive(bus, lease.fence(epoch))
-        except BaseException:
-            await stack.aclose()
-            raise
-        app.state.engine, app.state.bus = driving.engine, bus
-        return Term(driving, appending, subscription, stack)
-
-    replica = Replica(lease=lease, settings=options, start_term=start_term)
-    app.state.replica = replica
-    tasks = Supervisor()
-    tasks.spawn("token-usage", app.state.authenticator.run)
-    tasks.spawn("event-feed", partial(stream.feed, app.state.readers_bus))
-    tasks.spawn("replica", replica.run)
-    app.state.tasks = tasks
-    try:
-        yield
-    finally:
-        await tasks.aclose()
-        await app.state.forwarder.aclose()
-        await stream.aclose()
-
-
 def create_app(
     settings: Settings,
     site: Site,
@@ -156,6 +78,7 @@ def create_app(
     store: LiveStore | None = None,
     clock: Clock | None = None,
     zenoh_session: zenoh.Session | None = None,
+    freeze_gc: bool = False,
 ) -> FastAPI:
     """The broker's app. `clock` is the control clock (`Clock(speedup=...)` for runs against
     an emulator running faster than real time). The robot API is served on `zenoh_session`
@@ -195,6 +118,17 @@ def create_app(
                 driving.robot_api = ZenohApi(session, api, bus, list(adapters))
                 await driving.robot_api.start()
             await engine.start()
+            if settings.mqtt_bridge.url is not None:  # the arbiter's, with replicas
+                readers = app.state.readers
+
+                async def bridge_state() -> tuple[list[CarSnapshot], list[Ride]]:
+                    async with readers() as session:  # stored before their events go out
+                        return engine.cars(), await active_rides(session)
+
+                bridge = MqttBridge(
+                    settings.mqtt_bridge, site=site.name, bus=bus, state=bridge_state
+                )
+                engine.supervisor.spawn("mqtt-bridge", bridge.run)
             if driving.robot_api is not None:
                 driving.robot_api.serve()
         except BaseException:
@@ -236,7 +170,8 @@ def create_app(
         app.state.zenoh_session = session
         try:
             if settings.replica.enabled:
-                async with _replica(app, settings, db, drive):
+                async with replica_process(app, settings, db, drive):
+                    _started(freeze_gc)
                     yield
             else:
                 events = settings.events
@@ -245,6 +180,7 @@ def create_app(
                 driving = await drive(bus)
                 app.state.engine = driving.engine
                 driving.engine.supervisor.spawn("token-usage", authenticator.run)
+                _started(freeze_gc)
                 try:
                     yield
                 finally:
@@ -292,6 +228,18 @@ def create_app(
     return app
 
 
+def _started(freeze_gc: bool) -> None:
+    if freeze_gc:
+        # what is built by now lives as long as the process: out of the cyclic collector's
+        # sight (gc.freeze), its full collections scan only what came later
+        gc.collect()
+        gc.freeze()
+
+
+# reported in /readyz without making the broker unready: rides go on without them
+_ADVISORY = frozenset({"outbox_refused", "task:mqtt-bridge"})
+
+
 async def _readiness(app: FastAPI) -> tuple[dict[str, object], int]:
     async def database() -> None:
         async with app.state.sessionmaker() as session:
@@ -330,7 +278,7 @@ async def _readiness(app: FastAPI) -> tuple[dict[str, object], int]:
         checks["outbox"] = f"{outbox.pending} rides not stored: {outbox.last_error}"
     if outbox is not None and outbox.failed:
         checks["outbox_refused"] = f"{len(outbox.failed)} rides refused by the database"
-    ready = all(v == "ok" for k, v in checks.items() if k != "outbox_refused")
+    ready = all(v == "ok" for k, v in checks.items() if k not in _ADVISORY)
     body: dict[str, object] = {"status": "ready" if ready else "not ready", "checks": checks}
     if replica is not None:
         body["replica"] = replica.status()
@@ -349,7 +297,7 @@ def serve(settings: Settings, site: Site, *, host: str, port: int, emulate: bool
     # opened here, before anything starts, so that a taken port stops `serve` with one line
     # (`ZenohUnavailable`); the emulated cars publish their ground truth on it too
     session = open_session(settings.zenoh) if settings.zenoh.enabled else None
-    app = create_app(settings, site, zenoh_session=session)
+    app = create_app(settings, site, zenoh_session=session, freeze_gc=True)
     # asyncio's own loop, the one the tests run on (the emulator's device server and the event
     # stream's buffer limits are not what uvloop's transports expect); httptools parses HTTP
     config = uvicorn.Config(app, host=host, port=port, log_level="info", loop="asyncio")

@@ -16,6 +16,7 @@ from typing import Annotated, Literal
 
 from pydantic import BaseModel, Field, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
+from sqlalchemy.engine import make_url
 
 from broker.core.config import DispatchConfig, Policy
 from broker.core.holds import HoldCaps
@@ -34,6 +35,10 @@ class DatabaseSettings(_Group):
     url: str = Field(
         default=f"sqlite+aiosqlite:///{DEFAULT_DATA_DIR / 'broker.db'}",
         description="SQLAlchemy async URL: sqlite+aiosqlite:///path or postgresql+asyncpg://...",
+    )
+    password_file: Path | None = Field(
+        default=None,
+        description="a file holding the database password (a compose secret), put into `url`",
     )
     echo: bool = False
     pool_size: int = Field(
@@ -55,6 +60,17 @@ class DatabaseSettings(_Group):
         description="how long a request waits for its change to be stored before it is "
         "answered 503 (the change is kept and stored once the database answers again)",
     )
+
+    @model_validator(mode="after")
+    def _password_from_file(self) -> DatabaseSettings:
+        if self.password_file is not None:
+            try:
+                password = self.password_file.read_text(encoding="utf-8").rstrip("\r\n")
+            except OSError as exc:
+                raise ValueError(f"cannot read the password file: {exc}") from None
+            url = make_url(self.url).set(password=password)
+            self.url = url.render_as_string(hide_password=False)
+        return self
 
 
 class LiveSettings(_Group):
@@ -167,6 +183,34 @@ class ZenohSettings(_Group):
     max_payload_bytes: int = Field(
         default=64 * 1024, ge=1024, le=16 * 1024 * 1024, description="a larger query is refused"
     )
+    config_file: Path | None = Field(
+        default=None,
+        description="a zenoh JSON5 configuration (TLS, ...) the session starts from; mode, "
+        "listen, connect and scouting are set over it from these settings",
+    )
+
+
+class MqttBridgeSettings(_Group):
+    """The MQTT state bridge for building systems (docs/mqtt-bridge.md)."""
+
+    url: str | None = Field(
+        default=None,
+        pattern=r"^mqtt://([^:@/\s]+(:[^@/\s]*)?@)?[^:/\s]+(:\d+)?/?$",
+        description="mqtt://[user[:password]@]host[:port] of the MQTT broker to publish the "
+        "cars' and rides' state on; default: no bridge",
+    )
+    prefix: str = Field(
+        default="fleet-broker", pattern=r"^[^#+\s]+$", description="topic prefix (no + or #)"
+    )
+    client_id: str | None = Field(
+        default=None, max_length=64, description="MQTT client id (default: a random one)"
+    )
+    keepalive_s: int = Field(default=10, ge=1, le=3600, description="MQTT keepalive")
+    terminal_retain_s: float = Field(
+        default=3600.0,
+        ge=0,
+        description="an ended ride's retained message is cleared this long after it ended",
+    )
 
 
 class ReplicaSettings(_Group):
@@ -221,6 +265,7 @@ class Settings(BaseSettings):
     events: EventSettings = Field(default_factory=EventSettings)
     zenoh: ZenohSettings = Field(default_factory=ZenohSettings)
     replica: ReplicaSettings = Field(default_factory=ReplicaSettings)
+    mqtt_bridge: MqttBridgeSettings = Field(default_factory=MqttBridgeSettings)
 
 
 @lru_cache

@@ -23,12 +23,14 @@ import asyncio
 import logging
 import uuid
 from collections.abc import Awaitable, Callable, Mapping
-from dataclasses import replace
+from datetime import timedelta
 from functools import partial
 from typing import TypeVar
 
+from sqlalchemy import Table
 from sqlalchemy.ext.asyncio import AsyncSession, async_sessionmaker
 
+from broker.bookkeeping import Stamps
 from broker.config import Settings, dispatch_config
 from broker.core.car import Mode
 from broker.core.dispatcher import Dispatcher
@@ -44,12 +46,14 @@ from broker.core.effects import (
 from broker.core.errors import IllegalTransition, RequestConflict, UnknownElevator, UnknownRide
 from broker.core.inputs import Health, Observation, Progress
 from broker.core.planner import Stop
-from broker.core.ride import Ride, RideState
+from broker.core.ride import Ride, RideState, shift_times
+from broker.db import utcnow
 from broker.elevators.service import load_modes
 from broker.events import EventBus
 from broker.live import LiveStore
 from broker.outbox import NotStored, Outbox
 from broker.rides import service as rides
+from broker.robots.models import RobotRow
 from broker.snapshots import CarSnapshot, car_snapshot
 from broker.workers import LiveMirror, ModelSaver, send_commands
 from elevator_adapters.base import DeviceState, ElevatorAdapter
@@ -59,6 +63,7 @@ from site_model import Site
 log = logging.getLogger(__name__)
 
 T = TypeVar("T")
+BEAT_EVERY = timedelta(seconds=30)  # a robot's last heartbeat in the database
 Input = Callable[[float], tuple[T, list[Effect]]]
 
 
@@ -74,10 +79,8 @@ class Engine:
         store: LiveStore,
         adapters: Mapping[str, ElevatorAdapter],
         clock: Clock,
-        fence: Callable[[AsyncSession], Awaitable[None]] | None = None,
+        fence: Callable[[AsyncSession], Awaitable[None]] | None = None,  # `Outbox`'s
     ) -> None:
-        """`fence`: run in every ride-storing transaction before it commits (a replica's term
-        check, `broker.replicas.lease`)."""
         self.site = site
         self.settings = settings
         self.clock = clock
@@ -98,6 +101,9 @@ class Engine:
         }
         self._mirror = LiveMirror(store)
         self._models = ModelSaver(sessionmaker, clock)  # the cars' learnt models (issue 8)
+        robots: Table = RobotRow.__table__  # type: ignore[assignment]
+        # each robot's last heartbeat, bookkeeping (the lease is in memory): written in batches
+        self.heartbeats = Stamps(robots, "last_heartbeat_at", sessionmaker, resolution=BEAT_EVERY)
         self.started = False
 
     # ------------------------------------------------------------------ life
@@ -129,6 +135,7 @@ class Engine:
         spawn("live-store", self._mirror.run)
         spawn("ticker", self._ticker)
         spawn("car-models", self._models.run)
+        spawn("heartbeats", self.heartbeats.run)
         for car_id, adapter in self._adapters.items():
             adapter.start()
             spawn(f"watch-{car_id}", partial(self._watch, car_id, adapter))
@@ -138,10 +145,8 @@ class Engine:
         log.info("engine started: %d cars, %d rides resumed", len(self._adapters), len(active))
 
     async def stop(self, *, flush: bool = True) -> None:
-        """Stop driving the cars (tasks, then adapters), then store what is pending. Without
-        `flush` (a replica stepping down, its database perhaps unreachable) what is pending
-        is dropped: no request was answered for it, and the next arbiter starts from the
-        database."""
+        """Stop driving the cars, then store what is pending; without `flush` (a replica
+        stepping down) it is dropped: no request was answered for it."""
         await self.supervisor.aclose()
         for adapter in self._adapters.values():
             await adapter.aclose()
@@ -149,6 +154,7 @@ class Engine:
         if flush:
             await self.outbox.flush()
             await self._models.flush()
+            await self.heartbeats.flush()
 
     # ------------------------------------------------------------------ use cases
 
@@ -222,6 +228,7 @@ class Engine:
     async def heartbeat(self, *, robot_id: str) -> float:
         """Renew the robot's lease; returns when it expires (Unix time)."""
         await self._durable(lambda now: self.dispatcher.heartbeat(robot_id=robot_id, now=now))
+        self.heartbeats.note(robot_id, utcnow())
         lease = self.dispatcher.leases[robot_id]
         return self.clock.to_wall(lease)
 
@@ -336,14 +343,8 @@ class Engine:
         return car_snapshot(car, adapter=self._adapter_types[car_id], riders=riders)
 
     def _live_request(self, robot_id: str, client_request_id: str) -> Ride | None:
-        return next(
-            (
-                r
-                for r in self.dispatcher.rides.values()
-                if r.robot_id == robot_id and r.client_request_id == client_request_id
-            ),
-            None,
-        )
+        key, rides = (robot_id, client_request_id), self.dispatcher.rides.values()
+        return next((r for r in rides if (r.robot_id, r.client_request_id) == key), None)
 
     def _latest(self, ride_id: str, changed: list[Ride]) -> Ride:
         """The ride as it stands after a step: live, or its last change (it just ended)."""
@@ -368,10 +369,10 @@ class Engine:
         raise IllegalTransition(ride_id=ride.id, state=ride.state, event=action)
 
     def _to_wall(self, ride: Ride) -> Ride:
-        return _shift(ride, self.clock.to_wall)
+        return shift_times(ride, self.clock.to_wall)
 
     def _from_wall(self, ride: Ride) -> Ride:
-        return _shift(ride, self.clock.from_wall)
+        return shift_times(ride, self.clock.from_wall)
 
     # ------------------------------------------------------------------ background
 
@@ -396,12 +397,3 @@ class Engine:
                 ),
             )
         )
-
-
-def _shift(ride: Ride, convert: Callable[[float], float]) -> Ride:
-    """The ride with its times converted (control time <-> wall time)."""
-    return replace(
-        ride,
-        requested_at=convert(ride.requested_at),
-        history=tuple(replace(t, at=convert(t.at)) for t in ride.history),
-    )
