@@ -254,7 +254,7 @@ class Process:
             **os.environ,
             "BROKER_LEASES__TTL_S": "300",  # the robot's lease: no heartbeats needed here
             "BROKER_ZENOH__ENABLED": "true" if self.zenoh else "false",
-            "BROKER_ZENOH__LISTEN": json.dumps([self.zenoh]),
+            "BROKER_ZENOH__LISTEN": json.dumps([self.zenoh] if self.zenoh else []),
             "BROKER_LIVE__REDIS_URL": REDIS_URL,
             "BROKER_LIVE__REDIS_PREFIX": self.prefix,
             "BROKER_REPLICA__ENABLED": "true",
