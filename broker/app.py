@@ -11,8 +11,9 @@ import asyncio
 import gc
 import logging
 import socket
-from collections.abc import AsyncIterator, Callable, Mapping
+from collections.abc import AsyncIterator, Awaitable, Callable
 from contextlib import asynccontextmanager
+from dataclasses import dataclass
 
 import uvicorn
 import zenoh
@@ -20,6 +21,7 @@ from fastapi import APIRouter, FastAPI
 from fastapi.responses import FileResponse, JSONResponse
 from fastapi.staticfiles import StaticFiles
 from sqlalchemy import text
+from sqlalchemy.ext.asyncio import AsyncSession
 from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.responses import Response
 from starlette.types import Scope
@@ -31,13 +33,17 @@ from broker.auth.authenticator import Authenticator
 from broker.auth.router import router as me_router
 from broker.bridges.mqtt import MqttBridge
 from broker.building.router import router as site_router
-from broker.config import Settings, adapter_options
+from broker.config import Settings, adapter_options, replica_problem
 from broker.core.ride import Ride
 from broker.db import create_engine, create_read_engine, create_sessionmaker
 from broker.elevators.router import router as elevators_router
 from broker.engine import Engine
 from broker.events import EventBus
 from broker.live import LiveStore, MemoryStore, RedisStore
+from broker.replicas.forward import Forward
+from broker.replicas.process import replica_process
+from broker.replicas.replica import Replica
+from broker.replicas.router import router as replica_router
 from broker.rides.router import router as rides_router
 from broker.rides.service import active_rides
 from broker.robot_api.service import RobotApi
@@ -54,6 +60,25 @@ from site_model import ElevatorSpec, Site
 log = logging.getLogger(__name__)
 
 AdapterFactory = Callable[[ElevatorSpec], ElevatorAdapter]
+Fence = Callable[[AsyncSession], Awaitable[None]]
+
+
+@dataclass
+class _Driving:
+    """What drives the cars: the engine (its adapters) and the robot API's zenoh side."""
+
+    engine: Engine
+    robot_api: ZenohApi | None
+
+    async def stop(self, *, flush: bool = True) -> None:
+        """Gracefully (`flush`): no new zenoh query, the engine stops and stores what is
+        pending. Stepping down: the engine (the cars) first, at once, nothing flushed."""
+        if flush and self.robot_api is not None:
+            await self.robot_api.stop_serving()
+        if self.engine.started or not flush:
+            await self.engine.stop(flush=flush)
+        if self.robot_api is not None:
+            await self.robot_api.aclose()
 
 
 def create_app(
@@ -73,9 +98,61 @@ def create_app(
     options = adapter_options(settings)
     factory = adapter_factory or (lambda spec: open_adapter(spec, options=options))
 
+    async def drive(bus: EventBus, fence: Fence | None = None) -> _Driving:
+        """The engine on the database (a restart's or a takeover's rides restored), one
+        adapter per car, the robot API's queryables on zenoh: started, or nothing left."""
+        adapters = {spec.id: factory(spec) for spec in site.elevators}
+        engine = Engine(
+            site=site,
+            settings=settings,
+            sessionmaker=app.state.sessionmaker,
+            readers=app.state.readers,
+            bus=bus,
+            store=app.state.store,
+            adapters=adapters,
+            clock=clock or Clock(),
+            fence=fence,
+        )
+        driving = _Driving(engine, None)
+        session = app.state.zenoh_session
+        try:
+            if session is not None:
+                api = RobotApi(
+                    site_name=site.name,
+                    engine=engine,
+                    bus=bus,
+                    authenticator=app.state.authenticator,
+                    readers=app.state.readers,
+                    writer=app.state.sessionmaker,
+                    max_payload_bytes=settings.zenoh.max_payload_bytes,
+                )
+                driving.robot_api = ZenohApi(session, api, bus, list(adapters))
+                await driving.robot_api.start()
+            await engine.start()
+            if settings.mqtt_bridge.url is not None:  # the arbiter's, with replicas
+                readers = app.state.readers
+
+                async def bridge_state() -> tuple[list[CarSnapshot], list[Ride]]:
+                    async with readers() as session:  # stored before their events go out
+                        return engine.cars(), await active_rides(session)
+
+                bridge = MqttBridge(
+                    settings.mqtt_bridge, site=site.name, bus=bus, state=bridge_state
+                )
+                engine.supervisor.spawn("mqtt-bridge", bridge.run)
+            if driving.robot_api is not None:
+                driving.robot_api.serve()
+        except BaseException:
+            await driving.stop(flush=False)
+            raise
+        return driving
+
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         database = settings.database
+        problem = replica_problem(settings)
+        if problem is not None:
+            raise RuntimeError(problem)
         db = create_engine(
             database.url,
             echo=database.echo,
@@ -86,74 +163,40 @@ def create_app(
         sessionmaker = create_sessionmaker(db)
         read_db = create_read_engine(database.url, echo=database.echo)
         readers = create_sessionmaker(read_db) if read_db is not None else sessionmaker
-        events = settings.events
-        bus = EventBus(queue_size=events.queue_size, replay_size=events.replay_size)
         live = store or (
             RedisStore(settings.live.redis_url, prefix=settings.live.redis_prefix)
             if settings.live.redis_url
             else MemoryStore()
         )
-        adapters: Mapping[str, ElevatorAdapter] = {
-            spec.id: factory(spec) for spec in site.elevators
-        }
-        engine = Engine(
-            site=site,
-            settings=settings,
-            sessionmaker=sessionmaker,
-            readers=readers,
-            bus=bus,
-            store=live,
-            adapters=adapters,
-            clock=clock or Clock(),
-        )
         authenticator = Authenticator(readers, writer=sessionmaker)
+        app.state.settings = settings
         app.state.sessionmaker = sessionmaker
         app.state.readers = readers
         app.state.authenticator = authenticator
-        app.state.bus = bus
         app.state.store = live
-        app.state.engine = engine
         app.state.site = site
+        app.state.replica = None
         own_session = zenoh_session is None and settings.zenoh.enabled
         session = open_session(settings.zenoh) if own_session else zenoh_session
-        robot_api = None
-        if session is not None:
-            api = RobotApi(
-                site_name=site.name,
-                engine=engine,
-                bus=bus,
-                authenticator=authenticator,
-                readers=readers,
-                writer=sessionmaker,
-                max_payload_bytes=settings.zenoh.max_payload_bytes,
-            )
-            robot_api = ZenohApi(session, api, bus, list(adapters))
-            await robot_api.start()
-        await engine.start()
-        engine.supervisor.spawn("token-usage", authenticator.run)
-        if settings.mqtt_bridge.url is not None:
-
-            async def bridge_state() -> tuple[list[CarSnapshot], list[Ride]]:
-                async with readers() as session:  # stored before their events are published
-                    return engine.cars(), await active_rides(session)
-
-            bridge = MqttBridge(settings.mqtt_bridge, site=site.name, bus=bus, state=bridge_state)
-            engine.supervisor.spawn("mqtt-bridge", bridge.run)
-        if robot_api is not None:
-            robot_api.serve()
-        if freeze_gc:
-            # what is built by now lives as long as the process: out of the cyclic collector's
-            # sight (gc.freeze), its full collections scan only what came later
-            gc.collect()
-            gc.freeze()
+        app.state.zenoh_session = session
         try:
-            yield
+            if settings.replica.enabled:
+                async with replica_process(app, settings, db, drive):
+                    _started(freeze_gc)
+                    yield
+            else:
+                events = settings.events
+                bus = EventBus(queue_size=events.queue_size, replay_size=events.replay_size)
+                app.state.bus = app.state.readers_bus = bus
+                driving = await drive(bus)
+                app.state.engine = driving.engine
+                driving.engine.supervisor.spawn("token-usage", authenticator.run)
+                _started(freeze_gc)
+                try:
+                    yield
+                finally:
+                    await driving.stop()
         finally:
-            if robot_api is not None:
-                await robot_api.stop_serving()
-            await engine.stop()
-            if robot_api is not None:
-                await robot_api.aclose()
             if own_session and session is not None:
                 session.close()
             await authenticator.flush()
@@ -168,6 +211,12 @@ def create_app(
         description="Lets a fleet of robots share a building's elevators. See docs/api.md.",
         lifespan=lifespan,
     )
+    if settings.replica.enabled:  # inside the body limit (added later, so outside this)
+        app.add_middleware(
+            Forward,
+            replica=lambda: app.state.replica,
+            client=lambda: app.state.forwarder,
+        )
     errors.install(app)
     api = APIRouter(prefix="/api/v1")
     for router in (
@@ -181,6 +230,8 @@ def create_app(
         stats_router,
     ):
         api.include_router(router)
+    if settings.replica.enabled:
+        api.include_router(replica_router)
     app.include_router(api)
     # the operators' dashboard (docs/dashboard.md): the page at `/`, its files under /assets
     app.mount("/assets", _Assets(directory=web.ROOT), name="assets")
@@ -203,35 +254,61 @@ def create_app(
     return app
 
 
+def _started(freeze_gc: bool) -> None:
+    if freeze_gc:
+        # what is built by now lives as long as the process: out of the cyclic collector's
+        # sight (gc.freeze), its full collections scan only what came later
+        gc.collect()
+        gc.freeze()
+
+
 # reported in /readyz without making the broker unready: rides go on without them
 _ADVISORY = frozenset({"outbox_refused", "task:mqtt-bridge"})
 
 
 async def _readiness(app: FastAPI) -> tuple[dict[str, object], int]:
-    checks: dict[str, str] = {}
-    try:
-        async with asyncio.timeout(2.0), app.state.sessionmaker() as session:
+    async def database() -> None:
+        async with app.state.sessionmaker() as session:
             await session.execute(text("SELECT 1"))
-        checks["database"] = "ok"
-    except Exception as exc:
-        checks["database"] = f"error: {type(exc).__name__}: {exc}"
-    try:
-        async with asyncio.timeout(2.0):
-            await app.state.store.ping()
-        checks["live_store"] = "ok"
-    except Exception as exc:
-        checks["live_store"] = f"error: {type(exc).__name__}: {exc}"
-    engine: Engine = app.state.engine
-    checks["engine"] = "ok" if engine.started else "not started"
-    for name, status in engine.supervisor.status().items():
+
+    replica: Replica | None = app.state.replica
+    engine: Engine | None = app.state.engine
+    probes = {"database": database, "live_store": app.state.store.ping}
+    if replica is not None:
+        probes["event_stream"] = app.state.stream.ping
+    checks: dict[str, str] = {}
+    for name, probe in probes.items():
+        try:
+            async with asyncio.timeout(2.0):
+                await probe()
+            checks[name] = "ok"
+        except Exception as exc:
+            checks[name] = f"error: {type(exc).__name__}: {exc}"
+    tasks = dict(app.state.tasks.status()) if replica is not None else {}
+    if replica is not None:
+        # a standby serves by forwarding: it needs an arbiter to forward to
+        if not replica.is_arbiter and replica.arbiter_url is None:
+            checks["replica"] = "standby: no arbiter known"
+        else:
+            checks["replica"] = "ok"
+    if engine is not None:
+        checks["engine"] = "ok" if engine.started else "not started"
+        tasks |= engine.supervisor.status()
+    elif replica is None:
+        checks["engine"] = "not started"
+    for name, status in tasks.items():
         if status.state is not TaskState.running:
             checks[f"task:{name}"] = f"{status.state}: {status.last_error or 'ended'}"
-    if engine.outbox.last_error is not None:
-        checks["outbox"] = f"{engine.outbox.pending} rides not stored: {engine.outbox.last_error}"
-    if engine.outbox.failed:
-        checks["outbox_refused"] = f"{len(engine.outbox.failed)} rides refused by the database"
+    outbox = engine.outbox if engine is not None else None
+    if outbox is not None and outbox.last_error is not None:
+        checks["outbox"] = f"{outbox.pending} rides not stored: {outbox.last_error}"
+    if outbox is not None and outbox.failed:
+        checks["outbox_refused"] = f"{len(outbox.failed)} rides refused by the database"
     ready = all(v == "ok" for k, v in checks.items() if k not in _ADVISORY)
-    return {"status": "ready" if ready else "not ready", "checks": checks}, 200 if ready else 503
+    body: dict[str, object] = {"status": "ready" if ready else "not ready", "checks": checks}
+    if replica is not None:
+        body["replica"] = replica.status()
+    return body, 200 if ready else 503
 
 
 class _Assets(StaticFiles):
@@ -251,9 +328,10 @@ class Server(uvicorn.Server):
 
     async def shutdown(self, sockets: list[socket.socket] | None = None) -> None:
         state = getattr(self.config.app, "state", None)
-        bus: EventBus | None = getattr(state, "bus", None)
-        if bus is not None:
-            bus.close()
+        for name in ("readers_bus", "bus"):  # (a replica's streams read the first)
+            bus: EventBus | None = getattr(state, name, None)
+            if bus is not None:
+                bus.close()
         await super().shutdown(sockets)
 
 

@@ -22,7 +22,7 @@ from __future__ import annotations
 import asyncio
 import logging
 import uuid
-from collections.abc import Callable, Mapping
+from collections.abc import Awaitable, Callable, Mapping
 from datetime import timedelta
 from functools import partial
 from typing import TypeVar
@@ -79,6 +79,7 @@ class Engine:
         store: LiveStore,
         adapters: Mapping[str, ElevatorAdapter],
         clock: Clock,
+        fence: Callable[[AsyncSession], Awaitable[None]] | None = None,  # `Outbox`'s
     ) -> None:
         self.site = site
         self.settings = settings
@@ -93,7 +94,7 @@ class Engine:
         self._adapters = dict(adapters)
         self._adapter_types = {spec.id: spec.adapter.type for spec in site.elevators}
         self._lock = asyncio.Lock()
-        self.outbox = Outbox(sessionmaker, on_stored=partial(bus.publish, "ride"))
+        self.outbox = Outbox(sessionmaker, on_stored=partial(bus.publish, "ride"), fence=fence)
         self.supervisor = Supervisor()
         self._commands: dict[str, asyncio.Queue[DeviceCommand]] = {
             car_id: asyncio.Queue() for car_id in self._adapters
@@ -143,14 +144,14 @@ class Engine:
         self.started = True
         log.info("engine started: %d cars, %d rides resumed", len(self._adapters), len(active))
 
-    async def stop(self) -> None:
+    async def stop(self, *, flush: bool = True) -> None:
+        """Stop driving the cars; then store what is pending, unless a replica steps down."""
         await self.supervisor.aclose()
         for adapter in self._adapters.values():
             await adapter.aclose()
-        await self.outbox.flush()
-        await self._models.flush()
-        await self.heartbeats.flush()
         self.started = False
+        for pending in (self.outbox, self._models, self.heartbeats) if flush else ():
+            await pending.flush()
 
     # ------------------------------------------------------------------ use cases
 

@@ -34,7 +34,7 @@ import aiomqtt
 from broker.config import MqttBridgeSettings
 from broker.core.ride import Ride
 from broker.elevators.schemas import ElevatorOut
-from broker.events import Event, EventBus, Subscription
+from broker.events import BusClosed, Event, EventBus, Subscription
 from broker.rides.schemas import RideOut
 from broker.snapshots import CarSnapshot
 from fleet_tasks import cancel_and_wait
@@ -86,6 +86,8 @@ class MqttBridge:
             try:
                 # aiomqtt reports a lost connection to the reader of its messages only
                 await _first_of(self._watch(client), self._publish_all(client, subscription))
+            except BusClosed:  # the server shuts down: the bridge is done
+                pass
             finally:  # a clean stop says so; a dead process leaves it to the Last Will
                 with contextlib.suppress(aiomqtt.MqttError, TimeoutError):
                     async with asyncio.timeout(2.0):

@@ -68,7 +68,10 @@ async def test_state_is_retained_at_qos_1_and_follows_a_ride(tmp_path, prefix) -
         emulated_site(SITE) as (_, site),
         running_broker(database_url, site, mqtt_bridge=bridge) as broker,
     ):
-        # a client that connects later gets the present: status and every car, retained
+        # once the bridge has published the present (a first reader sees it, retained or
+        # live, as it may connect while the bridge starts), a client that connects later
+        # gets it retained: status and every car
+        assert len(await asub(1883, f"{base}/#", count=3)) == 3
         present = await asub(1883, f"{base}/#", count=3)
         assert {m[2]: (m[0], m[1]) for m in present} == {
             f"{base}/status": ("1", "1"),
