@@ -11,7 +11,8 @@ default) drives them. This process also runs the robots, as a fleet's robots wou
   reports `entered` on `enter` and `exited` on `exit`, and reads its ride when 2 s pass
   without a publication;
 - the same number of robots again ask for rides over REST (`POST /api/v1/rides`), at the same
-  rate, cancelling each at once (the REST path's round trip, beside zenoh's).
+  rate, cancelling each at once (the REST path's round trip, beside zenoh's), to the last
+  broker started: with `--replicas 2`, a standby that forwards them to the arbiter.
 
 The robots share `--sessions` zenoh client sessions (a robot's queries carry its own token;
 the broker cannot tell them from one session each, and one process cannot hold a thousand).
@@ -261,18 +262,26 @@ async def brokers(
     site_file: Path, database_url: str, replicas: int, folder: Path
 ) -> AsyncIterator[tuple[list[subprocess.Popen[bytes]], list[str], str, str]]:
     """`replicas` broker processes; yields them, their REST URLs, the zenoh endpoint (the
-    first's) and an admin token."""
+    first's: the others connect to it, and only the arbiter answers queries) and an admin
+    token. Several replicas run as docs/deploy.md says: PostgreSQL, Redis, one arbiter."""
     env = {**os.environ, "BROKER_LEASES__TTL_S": "30", "BROKER_EMULATOR__PEOPLE_RATE": "0"}
     run_cli("migrate", "--database-url", database_url, env=env)
     admin = run_cli(
         "token", "create", "--operator", "bench", "--role", "admin",
         "--database-url", database_url, env=env,
     )  # fmt: skip
+    if replicas > 1:  # one arbiter by a lease in PostgreSQL, events through Redis
+        env |= {"BROKER_LIVE__REDIS_URL": "redis://127.0.0.1:6379/0",
+                "BROKER_LIVE__REDIS_PREFIX": f"bench-{os.getpid()}-{time.time_ns()}"}  # fmt: skip
     processes, urls, endpoints = [], [], []
     try:
         for n in range(replicas):
             port, endpoint = free_port(), f"tcp/127.0.0.1:{free_port()}"
             replica_env = {**env, "BROKER_ZENOH__LISTEN": json.dumps([endpoint])}
+            if replicas > 1:
+                url = f"http://127.0.0.1:{port}"
+                replica_env |= {"BROKER_REPLICA__ENABLED": "true", "BROKER_REPLICA__ID": f"r{n}",
+                                "BROKER_REPLICA__ADVERTISE_URL": url}  # fmt: skip
             if endpoints:
                 replica_env["BROKER_ZENOH__CONNECT"] = json.dumps(endpoints[:1])
             log = (folder / f"broker-{n}.log").open("w")
