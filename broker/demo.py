@@ -163,7 +163,7 @@ async def _run(
     live: bool,
 ) -> FleetReport:
     from broker.app import create_app
-    from broker.auth.service import create_robot_credential
+    from broker.auth.service import create_credential, create_robot_credential
     from broker.db import create_engine, create_sessionmaker, upgrade_database
     from broker.robot_api.transport import ZenohUnavailable, open_session
     from elevator_adapters.emulator.runner import Emulator
@@ -178,6 +178,10 @@ async def _run(
         async with create_sessionmaker(db)() as session:
             for robot_id, _ in robots:
                 _, tokens[robot_id] = await create_robot_credential(session, robot_id=robot_id)
+            # the dashboard's login for this run (its database is gone when the demo ends)
+            _, operator = await create_credential(
+                session, kind="operator", subject="demo", role="operator"
+            )
             await session.commit()
         await db.dispose()
         clock = Clock(speedup=args.speedup)
@@ -199,7 +203,11 @@ async def _run(
                 app = create_app(
                     settings, emulator.bound_site(), clock=clock, zenoh_session=zenoh_session
                 )
-                async with _served(app, getattr(args, "port", 0)):
+                async with _served(app, getattr(args, "port", 0)) as port:
+                    print(
+                        f"dashboard: http://127.0.0.1:{port}/ (operator token {operator})",
+                        file=sys.stderr,
+                    )
                     return await _fleet(site, setups, settings, clock, duration_s, live)
         except EmulatorError as exc:
             raise CommandError(f"cannot emulate the elevators: {exc}") from exc
@@ -220,8 +228,9 @@ def _settings(args: argparse.Namespace, url: str) -> Settings:
 
 
 @contextlib.asynccontextmanager
-async def _served(app: Any, port: int) -> AsyncIterator[None]:
-    """The app served by uvicorn (its lifespan starts the engine and the robot API)."""
+async def _served(app: Any, port: int) -> AsyncIterator[int]:
+    """The app served by uvicorn (its lifespan starts the engine and the robot API); yields
+    the port it listens on (`port`, or a free one for 0)."""
     import uvicorn
 
     from broker.app import Server  # ends the event streams (a dashboard's) when it stops
@@ -237,7 +246,7 @@ async def _served(app: Any, port: int) -> AsyncIterator[None]:
             raise CommandError(f"the broker did not start on port {port}")
         await asyncio.sleep(0.02)
     try:
-        yield
+        yield server.servers[0].sockets[0].getsockname()[1] if server.servers else port
     finally:
         server.should_exit = True
         await task
