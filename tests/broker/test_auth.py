@@ -213,6 +213,17 @@ async def test_dependencies(
             assert response.json() == {"robots": 1}
 
 
+class _Counting:
+    """A session factory that counts the sessions it opens (each lookup or sweep opens one)."""
+
+    def __init__(self, factory: async_sessionmaker[AsyncSession]) -> None:
+        self.factory, self.opened = factory, 0
+
+    def __call__(self) -> AsyncSession:
+        self.opened += 1
+        return self.factory()
+
+
 async def test_requests_that_miss_the_cache_together_share_one_lookup(
     session: AsyncSession, session_factory: async_sessionmaker[AsyncSession]
 ) -> None:
@@ -220,19 +231,14 @@ async def test_requests_that_miss_the_cache_together_share_one_lookup(
 
     _, token = await create_credential(session, kind="operator", subject="v", role="viewer")
     await session.commit()
-    lookups = 0
-
-    def counting() -> AsyncSession:
-        nonlocal lookups
-        lookups += 1
-        return session_factory()
+    counting = _Counting(session_factory)
 
     authenticator = Authenticator(counting)  # type: ignore[arg-type]
     principals = await asyncio.gather(*(authenticator.principal(token) for _ in range(50)))
-    assert {p.subject for p in principals} == {"v"} and lookups == 1
+    assert {p.subject for p in principals} == {"v"} and counting.opened == 1
     with pytest.raises(InvalidToken):
         await asyncio.gather(*(authenticator.principal("feb_unknown") for _ in range(5)))
-    assert lookups == 2
+    assert counting.opened == 2
 
 
 async def test_a_revoked_token_is_refused_after_the_next_sweep_with_one_query_for_all(
@@ -247,28 +253,23 @@ async def test_a_revoked_token_is_refused_after_the_next_sweep_with_one_query_fo
         )
         tokens.append((row.id, token))
     await session.commit()
-    queries = 0
-
-    def counting() -> AsyncSession:
-        nonlocal queries
-        queries += 1
-        return session_factory()
+    counting = _Counting(session_factory)
 
     authenticator = Authenticator(counting, revoked_within_s=60.0)  # type: ignore[arg-type]
     for _, token in tokens:
         await authenticator.principal(token)
-    assert queries == 20
+    assert counting.opened == 20
     await revoke(session, credential_id=tokens[3][0])
     await session.commit()
     # still trusted from its lookup: the cache answers, and does not know of the revocation
     assert (await authenticator.principal(tokens[3][1])).subject == "v3"
     await authenticator.sweep()
-    assert queries == 21  # one query for every cached token
+    assert counting.opened == 21  # one query for every cached token
     with pytest.raises(InvalidToken, match="revoked"):
         await authenticator.principal(tokens[3][1])
     for _, token in tokens[4:]:
         await authenticator.principal(token)
-    assert queries == 22  # the revoked one looked up again; the others from the cache
+    assert counting.opened == 22  # the revoked one looked up again; the others from the cache
 
 
 async def test_a_cached_token_is_looked_up_again_when_no_sweep_ran_within_the_bound(
@@ -324,18 +325,13 @@ async def test_requests_with_untrusted_cached_tokens_share_one_sweep(
         _, token = await create_credential(session, kind="operator", subject=f"v{n}", role="viewer")
         tokens.append(token)
     await session.commit()
-    queries = 0
-
-    def counting() -> AsyncSession:
-        nonlocal queries
-        queries += 1
-        return session_factory()
+    counting = _Counting(session_factory)
 
     authenticator = Authenticator(counting, revoked_within_s=0.2)  # type: ignore[arg-type]
     for token in tokens:
         await authenticator.principal(token)
-    assert queries == 30
+    assert counting.opened == 30
     await asyncio.sleep(0.3)  # the sweeps fell behind: no cached token is trusted now
     principals = await asyncio.gather(*(authenticator.principal(t) for t in tokens))
     assert [p.subject for p in principals] == [f"v{n}" for n in range(30)]
-    assert queries == 31  # one sweep for all thirty, no lookup
+    assert counting.opened == 31  # one sweep for all thirty, no lookup
