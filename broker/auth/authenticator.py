@@ -3,7 +3,8 @@
 A fleet sends a request per robot every second or so: reading the token's row on each, and
 writing its ``last_used_at``, would make every request a database transaction. Here:
 - a token's principal is looked up once and cached for `keep_s` seconds (an unknown token is
-  looked up on every use: a new token works at once);
+  looked up on every use: a new token works at once); the tokens asked for together share
+  one query (`Gathered`: a thousand robots reconnecting after a restart make a few queries);
 - revocations reach the cache by one query for every cached token together: every
   `revoked_within_s` / 5 seconds, `run` reads the revoked credentials and forgets them; a cached
   principal is trusted only while what is known of it (its lookup, or the last sweep that
@@ -21,13 +22,15 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import time
-from typing import Any
+from collections.abc import Sequence
 
 from sqlalchemy import Table, select
 from sqlalchemy.ext.asyncio import AsyncSession, async_sessionmaker
 
+from broker.auth.exceptions import InvalidToken
 from broker.auth.models import CredentialRow
-from broker.auth.service import LAST_USED_RESOLUTION, Principal, hash_token, lookup
+from broker.auth.service import LAST_USED_RESOLUTION, Principal, lookup_hashes, token_key
+from broker.batching import Gathered
 from broker.bookkeeping import Stamps
 from broker.db import utcnow
 
@@ -54,18 +57,18 @@ class Authenticator:
         self.uses = Stamps(
             table, "last_used_at", self._writer, resolution=LAST_USED_RESOLUTION, flush_s=flush_s
         )
-        self._lookups: dict[str, asyncio.Future[tuple[Principal, float]]] = {}
+        self._lookups = Gathered(self._lookup)
         self._sweeping: asyncio.Future[None] | None = None
 
     async def principal(self, token: str) -> Principal:
         """The principal of `token`; `InvalidToken` if it is unknown or revoked."""
-        key = hash_token(token)
+        key = token_key(token)
         cached = self._cache.get(key)
         if cached is not None and not self._trusted(cached[1]):
             await self._sweep_once()  # late (a slow database): one sweep for every waiter
             cached = self._cache.get(key)
         if cached is None or not self._trusted(cached[1]):
-            cached = await self._fetch(key, token)
+            cached = await self._fetch(key)
         principal = cached[0]
         self.uses.note(principal.credential_id, utcnow())
         return principal
@@ -75,31 +78,33 @@ class Authenticator:
         known = max(fetched, self._swept_at) if fetched > now - self._keep_s else float("-inf")
         return known >= now - self._revoked_within_s
 
-    async def _fetch(self, key: str, token: str) -> tuple[Principal, float]:
-        """One lookup per token at a time: the requests that miss together share it (fifty
-        requests with one token after its cache entry ended make one query, not fifty)."""
-        pending = self._lookups.get(key)
-        if pending is None:
-            pending = asyncio.ensure_future(self._lookup(key, token))
-            self._lookups[key] = pending
-            pending.add_done_callback(lambda done: self._lookup_done(key, done))
-        return await asyncio.shield(pending)
+    async def _fetch(self, key: str) -> tuple[Principal, float]:
+        found = await self._lookups.get(key)
+        if found is None:
+            raise InvalidToken("invalid token")
+        if isinstance(found, InvalidToken):
+            raise found
+        return found
 
-    def _lookup_done(self, key: str, done: asyncio.Future[Any]) -> None:
-        self._lookups.pop(key, None)
-        if not done.cancelled():
-            done.exception()  # retrieved here: a waiter that gave up leaves it to nobody
-
-    async def _lookup(self, key: str, token: str) -> tuple[Principal, float]:
-        started = time.monotonic()  # what the row says is true from here on
+    async def _lookup(
+        self, keys: Sequence[str]
+    ) -> dict[str, tuple[Principal, float] | InvalidToken]:
+        """The tokens of `keys` in one query, cached (what the rows say is true from the
+        query's start on)."""
+        started = time.monotonic()
         async with self._sessionmaker() as session:
-            principal, last_used = await lookup(session, token=token)
-        self.uses.known(principal.credential_id, last_used)
-        cached = (principal, started)
-        if len(self._cache) > 100_000:  # bounded: forget everything rather than grow
+            found = await lookup_hashes(session, keys)
+        if len(self._cache) + len(found) > 100_000:  # bounded: forget everything, not grow
             self._cache.clear()
-        self._cache[key] = cached
-        return cached
+        fetched: dict[str, tuple[Principal, float] | InvalidToken] = {}
+        for key, answer in found.items():
+            if isinstance(answer, InvalidToken):
+                fetched[key] = answer
+                continue
+            principal, last_used = answer
+            self.uses.known(principal.credential_id, last_used)
+            fetched[key] = self._cache[key] = (principal, started)
+        return fetched
 
     async def _sweep_once(self) -> None:
         """`sweep`, shared by the requests that wait for it together."""

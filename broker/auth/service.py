@@ -10,6 +10,7 @@ from __future__ import annotations
 import hashlib
 import re
 import secrets
+from collections.abc import Sequence
 from dataclasses import dataclass
 from datetime import datetime, timedelta
 from typing import Final, Literal, cast
@@ -119,34 +120,51 @@ async def create_robot_credential(
     return await create_credential(session, kind="robot", subject=robot_id, role="robot")
 
 
+def token_key(token: str) -> str:
+    """The hash a presented token is looked up by; `InvalidToken` for one that cannot be."""
+    if not token or len(token) > _MAX_TOKEN_LENGTH:
+        raise InvalidToken("invalid token")
+    return hash_token(token)
+
+
 async def lookup(session: AsyncSession, *, token: str) -> tuple[Principal, datetime | None]:
     """The principal of a bearer token and when it was last used (read only); `InvalidToken`
     if it is unknown or revoked."""
-    if not token or len(token) > _MAX_TOKEN_LENGTH:
-        raise InvalidToken("invalid token")
-    found = (
-        await session.execute(
-            select(CredentialRow, RobotRow.footprint_m2)
-            .outerjoin(
-                RobotRow, (CredentialRow.kind == "robot") & (RobotRow.id == CredentialRow.subject)
-            )
-            .where(CredentialRow.token_hash == hash_token(token))
+    key = token_key(token)
+    found = (await lookup_hashes(session, [key])).get(key, InvalidToken("invalid token"))
+    if isinstance(found, InvalidToken):
+        raise found
+    return found
+
+
+async def lookup_hashes(
+    session: AsyncSession, hashes: Sequence[str]
+) -> dict[str, tuple[Principal, datetime | None] | InvalidToken]:
+    """`lookup` of many tokens by their hashes in one query: for each known hash, its
+    principal and last use, or the `InvalidToken` of a revoked one (unknown hashes are
+    absent)."""
+    rows = await session.execute(
+        select(CredentialRow, RobotRow.footprint_m2)
+        .outerjoin(
+            RobotRow, (CredentialRow.kind == "robot") & (RobotRow.id == CredentialRow.subject)
         )
-    ).first()
-    if found is None:
-        raise InvalidToken("invalid token")
-    row, footprint = found
-    if row.revoked_at is not None:
-        raise InvalidToken("token revoked")
-    # the table's CHECK constraints keep kind and role in range
-    principal = Principal(
-        kind=cast(Kind, row.kind),
-        subject=row.subject,
-        role=cast(Role, row.role),
-        credential_id=row.id,
-        footprint_m2=footprint,
+        .where(CredentialRow.token_hash.in_(hashes))
     )
-    return principal, row.last_used_at
+    found: dict[str, tuple[Principal, datetime | None] | InvalidToken] = {}
+    for row, footprint in rows:
+        if row.revoked_at is not None:
+            found[row.token_hash] = InvalidToken("token revoked")
+            continue
+        # the table's CHECK constraints keep kind and role in range
+        principal = Principal(
+            kind=cast(Kind, row.kind),
+            subject=row.subject,
+            role=cast(Role, row.role),
+            credential_id=row.id,
+            footprint_m2=footprint,
+        )
+        found[row.token_hash] = (principal, row.last_used_at)
+    return found
 
 
 async def authenticate(session: AsyncSession, *, token: str) -> Principal:
