@@ -348,7 +348,10 @@ def serve(settings: Settings, site: Site, *, host: str, port: int, emulate: bool
     app = create_app(settings, site, zenoh_session=session, freeze_gc=True)
     # asyncio's own loop, the one the tests run on (the emulator's device server and the event
     # stream's buffer limits are not what uvloop's transports expect); httptools parses HTTP
-    config = uvicorn.Config(app, host=host, port=port, log_level="info", loop="asyncio")
+    config = uvicorn.Config(
+        app, host=host, port=port, log_level="info", loop="asyncio",
+        access_log=settings.access_log,
+    )  # fmt: skip
     server = Server(config)
 
     async def main() -> None:

@@ -255,6 +255,11 @@ class Settings(BaseSettings):
     )
 
     site_file: Path | None = None
+    access_log: bool = Field(
+        default=False,
+        description="log every HTTP request: off by default, since at a fleet's rate a line "
+        "per request costs about a sixth of the broker's throughput (errors are logged anyway)",
+    )
     database: DatabaseSettings = Field(default_factory=DatabaseSettings)
     live: LiveSettings = Field(default_factory=LiveSettings)
     dispatch: DispatchSettings = Field(default_factory=DispatchSettings)
