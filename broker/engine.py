@@ -22,7 +22,7 @@ from __future__ import annotations
 import asyncio
 import logging
 import uuid
-from collections.abc import Awaitable, Callable, Mapping
+from collections.abc import Awaitable, Callable, Mapping, Sequence
 from datetime import timedelta
 from functools import partial
 from typing import TypeVar
@@ -30,6 +30,7 @@ from typing import TypeVar
 from sqlalchemy import Table
 from sqlalchemy.ext.asyncio import AsyncSession, async_sessionmaker
 
+from broker.batching import Gathered
 from broker.bookkeeping import Stamps
 from broker.config import Settings, dispatch_config
 from broker.core.car import Mode
@@ -89,6 +90,7 @@ class Engine:
         )
         self._sessionmaker = sessionmaker
         self._readers = readers or sessionmaker  # lookups that write nothing
+        self._requests = Gathered(self._stored)  # stored ride requests, asked for together
         self._bus = bus
         self._store = store
         self._adapters = dict(adapters)
@@ -162,18 +164,15 @@ class Engine:
         """The ride of this request, and whether this call created it. A request re-sent with
         the same client request id gets the same ride, live or ended (a re-send saying
         `at_hall` now tells the broker the robot is at the hall)."""
-        if self._live_request(robot_id, client_request_id) is None:
-            async with self._readers() as session:
-                ended = await rides.find_by_request(
-                    session, robot_id=robot_id, client_request_id=client_request_id
-                )
+        if self.dispatcher.live_request(robot_id, client_request_id) is None:
+            ended = await self._requests.get((robot_id, client_request_id))
             if ended is not None and ended.terminal:
                 if (ended.origin, ended.destination) != (origin, destination):
                     raise RequestConflict(client_request_id)
                 return ended, False
 
         def request(now: float) -> tuple[tuple[str, bool], list[Effect]]:
-            existing = self._live_request(robot_id, client_request_id)
+            existing = self.dispatcher.live_request(robot_id, client_request_id)
             if existing is not None and at_hall and not existing.robot_at_hall:
                 if (existing.origin, existing.destination) != (origin, destination):
                     raise RequestConflict(client_request_id)
@@ -254,6 +253,10 @@ class Engine:
             return self._to_wall(live)
         async with self._readers() as session:
             return await rides.get_ride(session, ride_id)
+
+    async def _stored(self, keys: Sequence[tuple[str, str]]) -> dict[tuple[str, str], Ride]:
+        async with self._readers() as session:
+            return await rides.find_by_requests(session, keys)
 
     def car(self, elevator_id: str) -> CarSnapshot:
         try:
@@ -342,10 +345,6 @@ class Engine:
         return car_snapshot(
             car, adapter=self._adapter_types[car_id], riders=riders, to_wall=self.clock.to_wall
         )
-
-    def _live_request(self, robot_id: str, client_request_id: str) -> Ride | None:
-        key, rides = (robot_id, client_request_id), self.dispatcher.rides.values()
-        return next((r for r in rides if (r.robot_id, r.client_request_id) == key), None)
 
     def _latest(self, ride_id: str, changed: list[Ride]) -> Ride:
         """The ride as it stands after a step: live, or its last change (it just ended)."""

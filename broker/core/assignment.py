@@ -137,15 +137,13 @@ def assign(t: Turn) -> None:
     memo.now = t.now
     if t.config.policy == Policy.shared:
         hand_over(t)
-    aboard: dict[str, dict[str, float]] = {car_id: {} for car_id in t.cars}
-    waiting = []
-    for r in t.rides.values():
-        if r.state is RideState.queued and r.robot_at_hall:
-            waiting.append(r)
-        elif r.state in ABOARD and r.elevator_id in aboard:
-            aboard[r.elevator_id][r.id] = r.footprint_m2
+    waiting = t.rides.in_states(RideState.queued, at_hall=True)
     if not waiting:
         return
+    aboard: dict[str, dict[str, float]] = {car_id: {} for car_id in t.cars}
+    for r in t.rides.in_states(*ABOARD):
+        if r.elevator_id in aboard:
+            aboard[r.elevator_id][r.id] = r.footprint_m2
     contexts = {c.id: context(t, c, aboard[c.id]) for c in t.cars.values() if c.assignable}
     if frozenset(contexts) != memo.assignable:
         memo.assignable = frozenset(contexts)
@@ -221,9 +219,8 @@ def hand_over(t: Turn) -> None:
     cars = t.cars
 
     def not_called() -> list[tuple[Ride, Car]]:  # assigned: their car was not sent for them
-        rides = t.rides.values()
-        return [(r, cars[r.elevator_id]) for r in rides if r.state is RideState.assigned
-                and r.elevator_id in cars]  # fmt: skip
+        rides = t.rides.in_states(RideState.assigned)
+        return [(r, cars[r.elevator_id]) for r in rides if r.elevator_id in cars]
 
     called = not_called()
     for car in cars.values():

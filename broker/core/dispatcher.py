@@ -49,6 +49,7 @@ from broker.core.inputs import DoorState, Health, Observation, Progress
 from broker.core.learnt import StoredModel, restore_cars
 from broker.core.planner import Stop
 from broker.core.ride import Ride, RideEvent, RideState, new_ride
+from broker.core.ride_table import RideTable
 from site_model import Site
 
 
@@ -69,13 +70,11 @@ class Dispatcher:
         return self._fleet.cars
 
     @property
-    def rides(self) -> dict[str, Ride]:
-        """The rides that are not terminal."""
+    def rides(self) -> RideTable:  # the rides that are not terminal
         return self._fleet.rides
 
     @property
-    def leases(self) -> dict[str, float]:
-        """Robot -> when its lease expires."""
+    def leases(self) -> dict[str, float]:  # robot -> when its lease expires
         return self._fleet.leases
 
     @property
@@ -93,15 +92,13 @@ class Dispatcher:
         footprint_m2: float, priority: int, at_hall: bool, now: float,
     ) -> tuple[Ride, list[Effect]]:  # fmt: skip
         """Ask for a ride. Sending the same client request id again returns the same ride."""
-        existing = self._fleet.by_request.get((robot_id, client_request_id))
-        if existing is not None:
-            ride = self.rides[existing]
+        ride = self.live_request(robot_id, client_request_id)
+        if ride is not None:
             if (ride.origin, ride.destination) != (origin, destination):
                 raise RequestConflict(client_request_id)
             return ride, []
-        for floor in (origin, destination):
-            if floor not in self._floors:
-                raise UnknownFloor(floor)
+        if unknown := [f for f in (origin, destination) if f not in self._floors]:
+            raise UnknownFloor(unknown[0])
         if origin == destination:
             raise SameFloor(origin)
         serving = [c for c in self.cars.values() if c.serves(origin, destination)]
@@ -364,6 +361,10 @@ class Dispatcher:
         return restore_cars(self.cars, stored, now=now, threshold=threshold)
 
     # ------------------------------------------------------------------ views
+
+    def live_request(self, robot_id: str, client_request_id: str) -> Ride | None:
+        ride_id = self._fleet.by_request.get((robot_id, client_request_id))
+        return None if ride_id is None else self.rides.get(ride_id)
 
     def queue(self, elevator_id: str) -> list[Stop]:
         return list(self._car(elevator_id).plan)

@@ -19,6 +19,7 @@ from broker.core.effects import CarChanged, Outbox, RideChanged
 from broker.core.errors import IllegalTransition
 from broker.core.planner import remove_ride
 from broker.core.ride import Ride, RideEvent, RideState, advance, can
+from broker.core.ride_table import RideTable
 
 BROKER = "broker"
 
@@ -27,7 +28,7 @@ BROKER = "broker"
 class Fleet:
     config: DispatchConfig
     cars: dict[str, Car]
-    rides: dict[str, Ride] = field(default_factory=dict)  # rides that are not terminal
+    rides: RideTable = field(default_factory=RideTable)  # rides that are not terminal
     leases: dict[str, float] = field(default_factory=dict)  # robot -> lease expiry
     by_request: dict[tuple[str, str], str] = field(default_factory=dict)  # -> ride
     called_at: dict[str, float] = field(default_factory=dict)  # ride -> origin pressed at
@@ -52,7 +53,7 @@ class Turn:
         return self.fleet.cars
 
     @property
-    def rides(self) -> dict[str, Ride]:
+    def rides(self) -> RideTable:
         return self.fleet.rides
 
     def car_changed(self, car: Car) -> None:
@@ -128,10 +129,10 @@ class Turn:
     # ------------------------------------------------------------------ lookups
 
     def riders(self, car: Car, states: tuple[RideState, ...] = (RideState.riding,)) -> list[Ride]:
-        return [r for r in self.rides.values() if r.elevator_id == car.id and r.state in states]
+        return [r for r in self.rides.in_states(*states) if r.elevator_id == car.id]
 
     def rides_of(self, robot_id: str) -> list[Ride]:
-        return [r for r in self.rides.values() if r.robot_id == robot_id]
+        return self.rides.of_robot(robot_id)
 
     def state(self, ride_id: str) -> RideState | None:
         ride = self.rides.get(ride_id)

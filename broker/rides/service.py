@@ -9,7 +9,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from datetime import UTC, datetime
 
-from sqlalchemy import Table, bindparam, func, select
+from sqlalchemy import Table, bindparam, func, select, tuple_
 from sqlalchemy.ext.asyncio import AsyncSession
 
 from broker.core.ride import TERMINAL, Ride, RideEvent, RideState, Transition
@@ -136,15 +136,14 @@ async def get_ride(session: AsyncSession, ride_id: str) -> Ride | None:
     return None if row is None else row_to_ride(row)
 
 
-async def find_by_request(
-    session: AsyncSession, *, robot_id: str, client_request_id: str
-) -> Ride | None:
-    row = await session.scalar(
-        select(RideRow).where(
-            RideRow.robot_id == robot_id, RideRow.client_request_id == client_request_id
-        )
+async def find_by_requests(
+    session: AsyncSession, requests: Sequence[tuple[str, str]]
+) -> dict[tuple[str, str], Ride]:
+    """The stored rides of these (robot id, client request id) pairs, in one query."""
+    rows = await session.scalars(
+        select(RideRow).where(tuple_(RideRow.robot_id, RideRow.client_request_id).in_(requests))
     )
-    return None if row is None else row_to_ride(row)
+    return {(row.robot_id, row.client_request_id): row_to_ride(row) for row in rows}
 
 
 async def active_rides(session: AsyncSession) -> list[Ride]:
