@@ -35,14 +35,18 @@ def _sessionmaker(request: Request) -> async_sessionmaker[AsyncSession]:
     return maker
 
 
+async def get_readers(request: Request) -> async_sessionmaker[AsyncSession]:
+    """The sessions on the read-only connections (SQLite: beside the writer, so that a lookup
+    never queues behind the writes; PostgreSQL: the same pool), for a route that reads only
+    sometimes: an unused dependency costs nothing."""
+    maker: async_sessionmaker[AsyncSession] | None = getattr(request.app.state, "readers", None)
+    return maker or _sessionmaker(request)
+
+
 async def get_reader(request: Request) -> AsyncIterator[AsyncSession]:
-    """One session per request on the read-only connections (SQLite: beside the writer, so
-    that a lookup never queues behind the writes; PostgreSQL: the same pool). For routes that
+    """One session per request on the read-only connections (`get_readers`). For routes that
     only read."""
-    maker: async_sessionmaker[AsyncSession] = getattr(
-        request.app.state, "readers", None
-    ) or _sessionmaker(request)
-    async with maker() as session:
+    async with (await get_readers(request))() as session:
         yield session
 
 

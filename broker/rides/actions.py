@@ -24,18 +24,21 @@ __all__ = ["cancel", "observe", "progress", "read", "request"]
 
 
 async def request(
-    engine: Engine, session: AsyncSession, principal: Principal, body: RideCreate
+    engine: Engine,
+    readers: async_sessionmaker[AsyncSession],
+    principal: Principal,
+    body: RideCreate,
 ) -> tuple[Ride, bool]:
     """The ride of this request and whether it was created now. A robot asks for itself; an
-    operator names a registered robot (read with `session`, closed before the engine runs)."""
+    operator names a registered robot (read with `readers`, closed before the engine runs)."""
     robot_id = body.robot_id or (principal.subject if principal.is_robot else None)
     if robot_id is None:
         raise InvalidInput("robot_id", "required when an operator asks for a ride")
     authorize_robot(principal, robot_id=robot_id, operator_role="operator")
     footprint = principal.footprint_m2 if principal.subject == robot_id else None
     if footprint is None:  # an operator asking for a robot: it must be registered
-        footprint = (await registered_robot(session, robot_id)).footprint_m2
-    await session.close()  # no connection is held while the engine works
+        async with readers() as session:
+            footprint = (await registered_robot(session, robot_id)).footprint_m2
     return await engine.request_ride(
         robot_id=robot_id,
         client_request_id=body.client_request_id,

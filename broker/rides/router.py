@@ -9,7 +9,7 @@ from pydantic import AwareDatetime
 from sqlalchemy.ext.asyncio import AsyncSession, async_sessionmaker
 
 from broker.api_types import ElevatorIdQuery, MaxOffset, RideIdPath, RobotIdQuery
-from broker.auth.dependencies import get_reader, get_writer, require_robot_or_operator
+from broker.auth.dependencies import get_reader, get_readers, get_writer, require_robot_or_operator
 from broker.auth.service import Principal, authorize_robot
 from broker.core.ride import RideState
 from broker.engine import Engine
@@ -22,6 +22,7 @@ router = APIRouter(prefix="/rides", tags=["rides"], responses=ERROR_RESPONSES)
 
 Session = Annotated[AsyncSession, Depends(get_reader)]  # the rides routes read; a cancel
 Writer = Annotated[async_sessionmaker[AsyncSession], Depends(get_writer)]  # writes its audit
+Readers = Annotated[async_sessionmaker[AsyncSession], Depends(get_readers)]  # read on demand
 Broker = Annotated[Engine, Depends(get_engine)]
 Viewer = Annotated[Principal, Depends(require_robot_or_operator("viewer"))]
 Operator = Annotated[Principal, Depends(require_robot_or_operator("operator"))]
@@ -29,9 +30,9 @@ Operator = Annotated[Principal, Depends(require_robot_or_operator("operator"))]
 
 @router.post("", status_code=status.HTTP_201_CREATED, response_model=RideOut)
 async def create_ride(
-    body: RideCreate, response: Response, session: Session, engine: Broker, principal: Operator
+    body: RideCreate, response: Response, readers: Readers, engine: Broker, principal: Operator
 ) -> RideOut:
-    ride, created = await actions.request(engine, session, principal, body)
+    ride, created = await actions.request(engine, readers, principal, body)
     if not created:
         response.status_code = status.HTTP_200_OK
     return RideOut.of(ride)

@@ -119,8 +119,7 @@ class RobotApi:
         engine = self._engine
         match route.route:
             case "request":
-                async with self._readers() as session:
-                    ride, created = await actions.request(engine, session, principal, body)
+                ride, created = await actions.request(engine, self._readers, principal, body)
                 return _json(RideRequested(created=created, ride=RideOut.of(ride)))
             case "ride":
                 ride = await actions.read(engine, principal, key_id)
