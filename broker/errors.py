@@ -19,11 +19,17 @@ Two layers, one style each:
   connection): 503 ``storage_unavailable`` with ``Retry-After``, never a hang or a 500;
 - a replica with no arbiter to forward to (`NoArbiter`): 503 ``no_arbiter`` with ``Retry-After``;
 - request validation: 422 with ``fields``: one entry per bad field, its location and why.
+
+Every 5xx answer is logged (with the access log off too): the first of a code at once, then
+one line a second per code with how many there were, so a database outage is seen in the log
+without a line per robot.
 """
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+import logging
+import time
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 from fastapi import FastAPI, Request
@@ -265,6 +271,32 @@ def _inner(body: dict[str, object]) -> dict[str, object]:
     return inner
 
 
+class _Throttled:
+    """The log of 5xx answers: at most one line a second per error code."""
+
+    def __init__(
+        self,
+        logger: logging.Logger,
+        period_s: float = 1.0,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
+        self._logger, self._period_s, self._clock = logger, period_s, clock
+        self._since: dict[str, tuple[float, int]] = {}  # code -> (last line at, answers since)
+
+    def note(self, code: str, what: str) -> None:
+        now = self._clock()
+        last, count = self._since.get(code, (float("-inf"), 0))
+        if now - last < self._period_s:
+            self._since[code] = (last, count + 1)
+            return
+        self._since[code] = (now, 0)
+        more = f" (and {count} more since the last line)" if count else ""
+        self._logger.warning("answered %s to %s%s", code, what, more)
+
+
+_server_errors = _Throttled(logging.getLogger("broker.api"))
+
+
 def install(app: FastAPI) -> None:
     app.add_middleware(BodyLimit)
 
@@ -274,11 +306,13 @@ def install(app: FastAPI) -> None:
     @app.exception_handler(sa.DBAPIError)
     @app.exception_handler(sa.TimeoutError)
     @app.exception_handler(domain.DomainError)
-    async def _known(_: Request, exc: Exception) -> JSONResponse:
+    async def _known(request: Request, exc: Exception) -> JSONResponse:
         found = error_of(exc)
         if found is None:
             raise exc
         status, error = found
+        if status >= 500:
+            _server_errors.note(str(error["code"]), f"{request.method} {request.url.path}")
         headers = None
         if status == 401:
             headers = {"WWW-Authenticate": "Bearer"}

@@ -3,6 +3,7 @@ wrong, never a 5xx, and changes nothing (the cases a client written from the doc
 
 from __future__ import annotations
 
+import logging
 from pathlib import Path
 
 import pytest
@@ -109,3 +110,21 @@ async def test_an_authorization_header_must_be_exactly_bearer_and_the_token(api)
             answer = await client.get("/api/v1/elevators", headers={"Authorization": header})
         assert answer.status_code == 401, header
     assert (await robot.get("/api/v1/elevators")).status_code == 200
+
+
+def test_server_errors_are_logged_once_a_second_per_code_with_a_count(caplog) -> None:
+    from broker.errors import _Throttled
+
+    now = [100.0]
+    log = _Throttled(logging.getLogger("broker.api.test"), period_s=1.0, clock=lambda: now[0])
+    with caplog.at_level(logging.WARNING, logger="broker.api.test"):
+        for _ in range(5):
+            log.note("storage_unavailable", "POST /api/v1/rides")
+        log.note("no_arbiter", "GET /api/v1/rides")
+        now[0] += 1.0
+        log.note("storage_unavailable", "GET /api/v1/elevators")
+    assert [r.getMessage() for r in caplog.records] == [
+        "answered storage_unavailable to POST /api/v1/rides",
+        "answered no_arbiter to GET /api/v1/rides",
+        "answered storage_unavailable to GET /api/v1/elevators (and 4 more since the last line)",
+    ]
