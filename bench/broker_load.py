@@ -17,11 +17,14 @@ default) drives them. This process also runs the robots, as a fleet's robots wou
 The robots share `--sessions` zenoh client sessions (a robot's queries carry its own token;
 the broker cannot tell them from one session each, and one process cannot hold a thousand).
 
-Measured: the round trip of every zenoh query (`zenoh_p50_ms`, `zenoh_p99_ms`, by kind too) and
-of every REST request; the event latency, from the moment an emulated device sends a changed
-state (`EVENT` on its TCP link) to the moment a robot's session receives the broker's
-`elevators/<id>` publication showing it (`event_p99_ms`); queries per second; the broker's CPU
-(share of one core) and memory (peak RSS) from /proc. The load runs `--duration` seconds after
+Measured: the round trip of every zenoh query (`zenoh_p50_ms`, `zenoh_p99_ms`, by kind too),
+from the query sent to its reply reaching the robot's zenoh session (stamped on zenoh's thread,
+as a robot in its own process would see it; `zenoh_loop_p99_ms` adds how late the one event
+loop of this process's thousand robots was to take the reply), and of every REST request;
+the event latency, from the moment an emulated device sends a changed state (`EVENT` on its
+TCP link) to the moment a robot's session receives the broker's `elevators/<id>` publication
+showing it (`event_p99_ms`); queries per second; the broker's CPU (share of one core) and
+memory (peak RSS) from /proc. The load runs `--duration` seconds after
 a warm-up. The last line is key=value pairs.
 
     python bench/broker_load.py [--robots 1000] [--cars 100] [--duration 60]
@@ -106,6 +109,8 @@ def _pct(values: list[float], q: float) -> float:
 @dataclass
 class Figures:
     zenoh_ms: dict[str, list[float]] = field(default_factory=lambda: defaultdict(list))
+    # the same queries, their replies stamped on the robots' zenoh threads (`StampedSession`)
+    wire_ms: dict[str, list[float]] = field(default_factory=lambda: defaultdict(list))
     rest_ms: list[float] = field(default_factory=list)
     lag_ms: list[float] = field(default_factory=list)  # this process's event loop, late by
     event_ms: list[float] = field(default_factory=list)
@@ -115,6 +120,9 @@ class Figures:
 
     def zenoh_all(self) -> list[float]:
         return [t for times in self.zenoh_ms.values() for t in times]
+
+    def wire_all(self) -> list[float]:
+        return [t for times in self.wire_ms.values() for t in times]
 
 
 class Timed:
@@ -136,6 +144,32 @@ class Timed:
         if self.measuring[0]:
             self.figures.zenoh_ms[kind].append((time.perf_counter() - start) * 1000)
         return result
+
+
+class StampedSession:
+    """A robots' zenoh session whose query replies are timed on zenoh's own thread as they
+    arrive, before they wait for this process's event loop: the round trip a robot running in
+    its own process sees. (The thousand robots here share one loop; how late it is comes on
+    top in `Timed`'s figures.)"""
+
+    def __init__(self, session: zenoh.Session, figures: Figures, measuring: list[bool]) -> None:
+        self._session, self._figures, self._measuring = session, figures, measuring
+
+    def get(self, key: str, handler: Any, **options: Any) -> Any:
+        route = keys.parse_api_key(SITE_NAME, key)
+        kind = ("read" if route.route == "ride" else route.route) if route else "other"
+        start, first = time.perf_counter(), [True]
+
+        def on_reply(reply: zenoh.Reply) -> None:  # on a zenoh thread
+            if first[0] and self._measuring[0]:
+                self._figures.wire_ms[kind].append((time.perf_counter() - start) * 1000)
+            first[0] = False
+            handler.callback(reply)
+
+        return self._session.get(key, zenoh.handlers.Callback(on_reply, handler.drop), **options)
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._session, name)
 
 
 class EventClock:
@@ -398,6 +432,7 @@ async def main(options: argparse.Namespace) -> dict[str, Any]:
             sessions = [
                 await asyncio.to_thread(zenoh.open, config) for _ in range(options.sessions)
             ]
+            stamped = [StampedSession(s, figures, measuring) for s in sessions]
             loop = asyncio.get_running_loop()
             subscribers = [
                 s.declare_subscriber(
@@ -406,7 +441,7 @@ async def main(options: argparse.Namespace) -> dict[str, Any]:
                 for s in sessions
             ]
             robots = [
-                Timed(BrokerLink(sessions[i % len(sessions)], SITE_NAME, token, robot_id, 10.0),
+                Timed(BrokerLink(stamped[i % len(stamped)], SITE_NAME, token, robot_id, 10.0),
                       figures, measuring)
                 for i, (robot_id, token) in enumerate(fleet)
             ]  # fmt: skip
@@ -473,9 +508,13 @@ def report(
     )
     print("| traffic | count | per s | p50 ms | p99 ms | max ms |")
     print("|---|---|---|---|---|---|")
-    rows = {f"zenoh {k}": v for k, v in sorted(figures.zenoh_ms.items())}
-    rows |= {"zenoh, all queries": figures.zenoh_all(), "REST POST /rides": figures.rest_ms,
-             "event: device -> robot": figures.event_ms}  # fmt: skip
+    rows = {f"zenoh {k}": v for k, v in sorted(figures.wire_ms.items())}
+    rows |= {
+        "zenoh, all queries": figures.wire_all(),
+        "zenoh, all queries, as this process's loop sees them": figures.zenoh_all(),
+        "REST POST /rides": figures.rest_ms,
+        "event: device -> robot": figures.event_ms,
+    }
     for name, times in rows.items():
         print(
             f"| {name} | {len(times)} | {len(times) / wall:.0f} | {_pct(times, 0.5):.1f} | "
@@ -489,10 +528,11 @@ def report(
     print(
         f"- this process (robots and emulated cars): CPU {100 * own_cpu:.0f} % of one core; "
         f"its event loop late by p50 {_pct(figures.lag_ms, 0.5):.1f} ms, p99 "
-        f"{_pct(figures.lag_ms, 0.99):.1f} ms (included in the figures above)"
+        f"{_pct(figures.lag_ms, 0.99):.1f} ms (in the REST figures and the 'as this "
+        "process's loop sees them' row; the zenoh rows are stamped on zenoh's threads)"
     )
     print("- Open-RMF's lift supervisor: state re-published once a second, polled every 0.5 s")
-    queries = figures.zenoh_all()
+    queries, looped = figures.wire_all(), figures.zenoh_all()
     summary = {
         "robots": options.robots,
         "cars": options.cars,
@@ -500,11 +540,12 @@ def report(
         "database": options.database,
         "zenoh_p50_ms": round(_pct(queries, 0.5), 2),
         "zenoh_p99_ms": round(_pct(queries, 0.99), 2),
-        "zenoh_request_p99_ms": round(_pct(figures.zenoh_ms["request"], 0.99), 2),
+        "zenoh_request_p99_ms": round(_pct(figures.wire_ms["request"], 0.99), 2),
+        "zenoh_loop_p99_ms": round(_pct(looped, 0.99), 2),
         "rest_p99_ms": round(_pct(figures.rest_ms, 0.99), 2),
         "event_p50_ms": round(_pct(figures.event_ms, 0.5), 2),
         "event_p99_ms": round(_pct(figures.event_ms, 0.99), 2),
-        "requests_per_s": round((len(queries) + len(figures.rest_ms)) / wall),
+        "requests_per_s": round((len(looped) + len(figures.rest_ms)) / wall),
         "errors": sum(figures.errors.values()),
         "rides_completed": figures.rides_done,
         "client_lag_p99_ms": round(_pct(figures.lag_ms, 0.99), 2),

@@ -51,6 +51,7 @@ from broker.robot_api.transport import ZenohApi, open_session
 from broker.robots.router import router as robots_router
 from broker.snapshots import CarSnapshot
 from broker.stats.router import router as stats_router
+from broker.stream import render
 from broker.stream import router as events_router
 from elevator_adapters.base import ElevatorAdapter
 from elevator_adapters.factory import open_adapter
@@ -186,7 +187,9 @@ def create_app(
                     yield
             else:
                 events = settings.events
-                bus = EventBus(queue_size=events.queue_size, replay_size=events.replay_size)
+                bus = EventBus(
+                    queue_size=events.queue_size, replay_size=events.replay_size, render=render
+                )
                 app.state.bus = app.state.readers_bus = bus
                 driving = await drive(bus)
                 app.state.engine = driving.engine

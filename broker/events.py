@@ -14,6 +14,11 @@ readers are served by a bus fed from that stream (`add`, the stream's ids as the
 falls that far behind loses its oldest events (`Subscription.dropped` counts them; a reader
 sees the gap in the ids). The bus also keeps the last `replay_size` events, so that a reader
 that reconnects with the id of the last event it saw gets the ones after it (`subscribe`).
+
+A bus given `render` renders each event's data once, as it is published, for every reader
+(the SSE streams, zenoh, the replicas' stream), and keeps only that rendering in its history:
+ten thousand kept rides are then ten thousand strings, not some hundred thousand objects for
+the garbage collector's full scans to walk (10-20 ms pauses at a thousand robots).
 """
 
 from __future__ import annotations
@@ -22,7 +27,7 @@ import asyncio
 import bisect
 import time
 from collections import deque
-from collections.abc import AsyncIterator
+from collections.abc import AsyncIterator, Callable
 from contextlib import asynccontextmanager
 from dataclasses import dataclass
 from typing import Any, Literal
@@ -40,6 +45,7 @@ class Event:
     kind: str
     at: float  # Unix time it was published
     data: Any = None
+    json: str | None = None  # `data` as the API shows it, if the bus renders (`EventBus`)
 
 
 @dataclass(frozen=True, slots=True)
@@ -85,11 +91,24 @@ class Subscription:
         return event
 
 
+def _kept(event: Event) -> Event:
+    """What the history keeps of an event: its rendering alone, once it has one."""
+    if event.json is None or isinstance(event.data, Rendered):
+        return event
+    robot_id = event.data.robot_id if event.kind == "ride" else None
+    return Event(event.id, event.kind, event.at, Rendered(event.json, robot_id), event.json)
+
+
 class EventBus:
     def __init__(
-        self, *, queue_size: int = 1000, replay_size: int = 10_000, epoch: int | None = None
+        self,
+        *,
+        queue_size: int = 1000,
+        replay_size: int = 10_000,
+        epoch: int | None = None,
+        render: Callable[[str, Any], str] | None = None,
     ) -> None:
-        self._queue_size = queue_size
+        self._queue_size, self._render = queue_size, render
         self._subscriptions: set[Subscription] = set()
         # the first id of this process
         self.epoch = time.time_ns() // 1000 if epoch is None else epoch
@@ -110,7 +129,8 @@ class EventBus:
         return self._last
 
     def publish(self, kind: str, data: Any) -> Event:
-        event = Event(self._last + 1, kind, time.time(), data)
+        rendered = None if self._render is None else self._render(kind, data)
+        event = Event(self._last + 1, kind, time.time(), data, rendered)
         self.add(event)
         return event
 
@@ -119,7 +139,7 @@ class EventBus:
         if event.id <= self._last:
             raise ValueError(f"event {event.id} is not after {self._last}")
         self._last = event.id
-        self._history.append(event)
+        self._history.append(_kept(event))
         for subscription in self._subscriptions:
             subscription.offer(event)
 

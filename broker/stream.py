@@ -24,7 +24,7 @@ import json
 import logging
 import socket
 from collections.abc import AsyncIterator
-from typing import Annotated, Literal
+from typing import Annotated, Any, Literal
 
 from fastapi import APIRouter, Depends, Header, Query, Request
 from fastapi.responses import StreamingResponse
@@ -45,14 +45,20 @@ SEND_BUFFER = 32 * 1024  # bytes the socket (the kernel doubles it) and the tran
 log = logging.getLogger(__name__)
 
 
-def view_json(event: Event) -> str:
-    """The event's data as the REST API shows the ride, the elevator or the alert."""
-    if isinstance(event.data, Rendered):
-        return event.data.json
-    if event.kind == "alert":  # already its view (`AlertOut`)
-        return str(event.data.model_dump_json())
-    view = RideOut.of(event.data) if event.kind == "ride" else ElevatorOut.of(event.data)
+def render(kind: str, data: Any) -> str:
+    """An event's data as the REST API shows the ride, the elevator or the alert (the
+    buses' `render`)."""
+    if isinstance(data, Rendered):
+        return data.json
+    if kind == "alert":  # already its view (`AlertOut`)
+        return str(data.model_dump_json())
+    view = RideOut.of(data) if kind == "ride" else ElevatorOut.of(data)
     return view.model_dump_json()
+
+
+def view_json(event: Event) -> str:
+    """The event's data as the REST API shows it: rendered once by its bus, or now."""
+    return event.json if event.json is not None else render(event.kind, event.data)
 
 
 def format_event(event: Event) -> str:

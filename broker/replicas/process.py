@@ -21,6 +21,7 @@ from broker.events import EventBus, Subscription
 from broker.replicas.fanout import EventStream
 from broker.replicas.lease import Lease
 from broker.replicas.replica import Replica
+from broker.stream import render
 from fleet_tasks import Supervisor, cancel_and_wait
 
 __all__ = ["Driving", "replica_process"]
@@ -85,6 +86,7 @@ async def replica_process(
             queue_size=events.queue_size,
             replay_size=events.replay_size,
             epoch=await stream.next_id(),
+            render=render,
         )
         stack = contextlib.AsyncExitStack()
         try:

@@ -22,10 +22,9 @@ from typing import Any
 import zenoh
 
 from broker.config import ZenohSettings
-from broker.elevators.schemas import ElevatorOut
 from broker.events import BusClosed, Event, EventBus, Subscription
-from broker.rides.schemas import RideOut
 from broker.robot_api.service import RobotApi
+from broker.stream import view_json
 from fleet_tasks import cancel_and_wait
 from site_model.keys import api_prefix, elevator_key, robot_rides_key
 
@@ -188,14 +187,12 @@ class ZenohApi:
                 ride = event.data
                 key = robot_rides_key(self._site, ride.robot_id, ride.id)
                 self._session.put(
-                    key,
-                    RideOut.of(ride).model_dump_json().encode(),
-                    congestion_control=zenoh.CongestionControl.DROP,
+                    key, view_json(event).encode(), congestion_control=zenoh.CongestionControl.DROP
                 )
             elif event.kind == "elevator":
                 publisher = self._publishers.get(event.data.id)
                 if publisher is not None:
-                    publisher.put(ElevatorOut.of(event.data).model_dump_json().encode())
+                    publisher.put(view_json(event).encode())
         except zenoh.ZError as exc:
             log.warning("robot API: cannot publish %s event %d: %s", event.kind, event.id, exc)
 

@@ -334,3 +334,32 @@ async def test_a_stopping_broker_ends_its_open_streams_instead_of_waiting_for_th
                 pass
     finally:
         reader.close()
+
+
+async def test_a_rendering_bus_renders_each_event_once_and_keeps_only_its_rendering() -> None:
+    from broker.events import EventBus, Rendered
+
+    @dataclass(frozen=True)
+    class FakeRide:
+        id: str
+        robot_id: str
+
+    renders: list[tuple[str, object]] = []
+
+    def render(kind: str, data: object) -> str:
+        renders.append((kind, data))
+        return json.dumps({"kind": kind, "n": len(renders)})
+
+    bus = EventBus(replay_size=10, render=render)
+    async with bus.subscribe() as live, bus.subscribe() as other:
+        first = bus.publish("ride", FakeRide("ride-1", "amr-1"))
+        bus.publish("elevator", "car A")
+        got = [await live.next(), await live.next(), await other.next()]
+    assert len(renders) == 2  # once per event, whatever the number of readers
+    assert got[0].data == FakeRide("ride-1", "amr-1") and got[0].json == first.json
+    async with bus.subscribe(last_id=bus.epoch - 1) as replayed:
+        kept = replayed.replay
+    assert [e.id for e in kept] == [first.id, first.id + 1]
+    assert kept[0].data == Rendered(json.dumps({"kind": "ride", "n": 1}), "amr-1")
+    assert kept[1].data == Rendered(json.dumps({"kind": "elevator", "n": 2}), None)
+    assert len(renders) == 2
