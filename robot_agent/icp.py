@@ -39,20 +39,8 @@ from numpy.typing import NDArray
 from robot_agent.consistency import see_through_fraction
 from robot_agent.elevator_geometry import Rectangles
 from robot_agent.errors import ScanError
-from robot_agent.icp_kernel import (
-    NO_MATCH,
-    active_statistics,
-    line_information,
-    match_and_solve_pl,
-    match_and_sum,
-)
-from robot_agent.icp_steps import (
-    MAX_CYCLE,
-    cycle_length,
-    extrapolation_gain,
-    kabsch_step,
-    mean_pose,
-)
+from robot_agent.icp_kernel import NO_MATCH, iterate
+from robot_agent.icp_stats import active_statistics, line_information
 from robot_agent.nearest import NearestPointGrid
 from robot_agent.se2 import transform_points, wrap_angle
 
@@ -182,70 +170,33 @@ def localise(
     if scan.shape[0] < 3:
         return _lost(guess, scan.shape[0], LostReason.NO_VALID_POINTS)
 
-    rot = cmath.exp(1j * float(guess[2]))  # R as e^{i theta}
-    trans = complex(guess[0], guess[1])  # t
-    gate = config.max_correspondence_m
-    previous: tuple[complex, float] | None = None  # last parameter change, for extrapolation
-    visited: list[tuple[complex, complex]] = []  # the last poses (t, R), to detect a cycle
-    converged = False
-    iteration = 0
     # per scan point: its map point r_i (NO_MATCH when w_ij = 0) and the distance to it
     index = np.full(scan.shape[0], NO_MATCH, dtype=np.intp)
     distance = np.full(scan.shape[0], np.inf)
-    prior = _prior_information(guess, config)
-    for iteration in range(1, config.max_iterations + 1):  # noqa: B007 (reported below)
-        if config.method is IcpMethod.POINT_TO_LINE:
-            # r_i closest to R d_j + t within the gate, and the Gauss-Newton step of
-            # sum w_ij (n_i . (r_i - (R' (R d_j + t) + t')))^2 about t (PL-ICP)
-            pairs, turn, shift = match_and_solve_pl(
-                grid,
-                scan,
-                rot,
-                trans,
-                gate,
-                index,
-                distance,
-                config.line_damping,
-                config.robust_m,
-                prior,
-            )
-            if pairs < 3:
-                break
-            step_rot = cmath.exp(1j * turn)
-            step_trans = trans + shift - step_rot * trans  # R' t + t' = t + dt
-        else:
-            # r_i closest to R d_j + t, within the gate (w_ij = 1), and the sums over the pairs
-            sums = match_and_sum(grid, scan, rot, trans, gate, index, distance)
-            if sums.n < 3:
-                break
-            # (R', t') = argmin sum w_ij |r_i - (R' (R d_j + t) + t')|^2, closed form (Kabsch)
-            step_rot, step_trans = kabsch_step(sums)
-        rot, new_trans = step_rot * rot, step_rot * trans + step_trans
-        change = (new_trans - trans, cmath.phase(step_rot))
-        trans = new_trans
-        # back where it was 2 to `MAX_CYCLE` steps ago: a limit cycle between sets of pairs
-        # (points flipping between lines, PL-ICP's usual end); stop at the cycle's mean pose
-        cycle = cycle_length(visited, trans, rot, config.tolerance_m, config.tolerance_rad)
-        if cycle:
-            trans, rot = mean_pose(visited[-cycle + 1 :], trans, rot)
-        visited = [*visited[-MAX_CYCLE + 2 :], (trans, rot)]
-        if cycle or _small(change[0], change[1], config):
-            if gate <= config.final_correspondence_m:
-                converged = True
-                break
-            gate, previous = config.final_correspondence_m, None  # refine with the tight gate
-            visited = []
-            continue
-        # accelerated ICP (Besl & McKay 1992, IV-D): steps in a steady direction that shrink
-        # by a ratio rho converge geometrically (along a corridor, slowly): jump to the limit
-        gain = extrapolation_gain(previous, change, config.max_extrapolation)
-        if gain > 0:
-            trans += gain * change[0]
-            rot *= cmath.exp(1j * gain * change[1])
-            previous = None
-        else:
-            previous = change
-    rot /= abs(rot)
+    # the iterations, compiled (`robot_agent.icp_kernel.iterate`): point-to-line, r_i closest
+    # to R d_j + t within the gate and the Gauss-Newton step of sum w_ij (n_i . (r_i - (R'
+    # (R d_j + t) + t')))^2 about t (PL-ICP); or point-to-point, the closed-form (Kabsch)
+    # (R', t') = argmin sum w_ij |r_i - (R' (R d_j + t) + t')|^2. A step under the tolerance,
+    # or a limit cycle of the pairs (points flipping between lines, PL-ICP's usual end, which
+    # stops at the cycle's mean pose), narrows the gate to refine, then ends; steps in a
+    # steady, shrinking direction are extrapolated to their limit (accelerated ICP, Besl &
+    # McKay 1992, IV-D), as along a corridor, where they converge slowly.
+    rot, trans, iteration, converged = iterate(
+        grid,
+        scan,
+        cmath.exp(1j * float(guess[2])),  # R as e^{i theta}
+        complex(guess[0], guess[1]),  # t
+        index,
+        distance,
+        point_to_line=config.method is IcpMethod.POINT_TO_LINE,
+        gates=(config.max_correspondence_m, config.final_correspondence_m),
+        max_iterations=config.max_iterations,
+        tolerance=(config.tolerance_m, config.tolerance_rad),
+        max_extrapolation=config.max_extrapolation,
+        damping=config.line_damping,
+        robust_m=config.robust_m,
+        prior=_prior_information(guess, config),
+    )
     result = _assess(grid, scan, index, distance, rot, trans, guess, iteration, converged, config)
     if result.ok and config.max_see_through is not None:
         see_through = see_through_fraction(grid, scan, rot, trans)
@@ -300,10 +251,6 @@ def _information(
         k = _prior_information(np.zeros(3), config)[1]
         information[:2, :2] += k * np.outer(prior_along, prior_along)
     return information / config.line_sigma_m**2
-
-
-def _small(shift: complex, turn: float, config: IcpConfig) -> bool:
-    return abs(shift) < config.tolerance_m and abs(turn) < config.tolerance_rad
 
 
 def _assess(

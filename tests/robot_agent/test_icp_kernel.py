@@ -8,8 +8,8 @@ import cmath
 import numpy as np
 import pytest
 
-from robot_agent.icp_kernel import NO_MATCH, InlierSums, active_statistics, match_and_sum
-from robot_agent.icp_steps import kabsch_step
+from robot_agent.icp_kernel import NO_MATCH, InlierSums, kabsch_step, match_and_sum
+from robot_agent.icp_stats import active_statistics
 from robot_agent.nearest import NearestPointGrid, build_nearest_grid
 from robot_agent.pointmap import PointMap
 

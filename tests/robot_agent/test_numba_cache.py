@@ -13,7 +13,7 @@ import robot_agent
 PACKAGE = Path(robot_agent.__file__).resolve().parent
 COMPILE = (
     "import numpy as np\n"
-    "from robot_agent.icp_kernel import _active_statistics\n"
+    "from robot_agent.icp_stats import _active_statistics\n"
     "_active_statistics(np.zeros((2, 2)), np.array([0, -1]), np.zeros(2))\n"
 )
 
