@@ -40,9 +40,9 @@ from robot_agent.consistency import see_through_fraction
 from robot_agent.elevator_geometry import Rectangles
 from robot_agent.errors import ScanError
 from robot_agent.icp_kernel import NO_MATCH, iterate
-from robot_agent.icp_stats import active_statistics, line_information
+from robot_agent.icp_stats import pair_statistics
 from robot_agent.nearest import NearestPointGrid
-from robot_agent.se2 import transform_points, wrap_angle
+from robot_agent.se2 import transform_points
 
 __all__ = ["IcpConfig", "IcpMethod", "IcpResult", "LostReason", "describe_checks", "localise"]
 
@@ -228,25 +228,18 @@ def describe_checks(grid: NearestPointGrid, config: IcpConfig = IcpConfig()) -> 
 
 
 def _prior_information(guess: FloatArray, config: IcpConfig) -> tuple[complex, float, float, float]:
-    """The kernel's prior ``(t_p, k, weak_min, weak_fraction)`` (`match_and_solve_pl`)."""
+    """The kernel's prior ``(t_p, k, weak_min, weak_fraction)`` (`icp_kernel.iterate`)."""
     if config.prior_sigma_m is None or config.method is not IcpMethod.POINT_TO_LINE:
         return 0j, 0.0, 0.0, 0.0
     k = (config.line_sigma_m / config.prior_sigma_m) ** 2
     return complex(guess[0], guess[1]), k, config.min_weak_constraint, config.min_weak_fraction
 
 
-def _information(
-    grid: NearestPointGrid,
-    scan: NDArray[np.complex128],
-    rot: complex,
-    trans: complex,
-    index: NDArray[np.intp],
-    config: IcpConfig,
-    prior_along: FloatArray | None,
-) -> FloatArray:
-    """``(H + K) / line_sigma_m^2`` ``(3, 3)`` in (x, y, theta) (class `IcpResult`), ``K``
-    the prior's information along `prior_along` ``(2,)`` (the degenerate direction) if any."""
-    information = line_information(grid, scan, rot, trans, index)
+def _information(h: FloatArray, config: IcpConfig, prior_along: FloatArray | None) -> FloatArray:
+    """``(H + K) / line_sigma_m^2`` ``(3, 3)`` in (x, y, theta) (class `IcpResult`) of the
+    pairs' `h` (`pair_statistics`), ``K`` the prior's information along `prior_along` ``(2,)``
+    (the degenerate direction) if any."""
+    information = h
     if prior_along is not None:
         k = _prior_information(np.zeros(3), config)[1]
         information[:2, :2] += k * np.outer(prior_along, prior_along)
@@ -266,14 +259,15 @@ def _assess(
     config: IcpConfig,
 ) -> IcpResult:
     """The checks that make a pose trustworthy, on the last iteration's correspondences."""
-    active, mean_distance, (sxx, sxy, syy) = active_statistics(grid, index, distance)
+    active, mean_distance, h = pair_statistics(grid, scan, rot, trans, index, distance)
+    sxx, sxy, syy = float(h[0, 0]), float(h[0, 1]), float(h[1, 1])  # sum n n^T
     # eigen-decomposition of the symmetric 2 x 2 information matrix sum n n^T, in closed form
     half_trace, root = (sxx + syy) / 2, math.hypot((sxx - syy) / 2, sxy)
     weak = half_trace - root
     angle = 0.5 * math.atan2(2 * sxy, sxx - syy) + math.pi / 2  # direction of the weak one
     estimate = np.array([trans.real, trans.imag, cmath.phase(rot)])
     jump_m = abs(trans - complex(guess[0], guess[1]))
-    jump_rad = abs(float(wrap_angle(estimate[2] - guess[2])))
+    jump_rad = abs(cmath.phase(rot * cmath.exp(-1j * float(guess[2]))))
 
     scan_points = scan.shape[0]
     degenerate = weak < max(config.min_weak_constraint, config.min_weak_fraction * active)
@@ -299,15 +293,7 @@ def _assess(
         weak_direction=weak_direction,
         lost_reason=reason,
         degenerate=degenerate,
-        information=_information(
-            grid,
-            scan,
-            rot,
-            trans,
-            index,
-            config,
-            weak_direction if has_prior and degenerate else None,
-        ),
+        information=_information(h, config, weak_direction if has_prior and degenerate else None),
     )
 
 

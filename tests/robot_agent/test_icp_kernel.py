@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from robot_agent.icp_kernel import NO_MATCH, InlierSums, kabsch_step, match_and_sum
-from robot_agent.icp_stats import active_statistics
+from robot_agent.icp_stats import pair_statistics
 from robot_agent.nearest import NearestPointGrid, build_nearest_grid
 from robot_agent.pointmap import PointMap
 
@@ -114,22 +114,24 @@ def test_step_from_the_sums_is_the_centred_kabsch_solution(seed: int) -> None:
 
 
 @pytest.mark.parametrize("seed", SEEDS)
-def test_active_statistics_equal_numpy(seed: int) -> None:
+def test_pair_statistics_equal_numpy(seed: int) -> None:
     rng = np.random.default_rng(seed)
     grid = _random_grid(rng)
-    index = rng.integers(0, grid.points_c.shape[0] - 1, 1000)
-    index[rng.random(1000) < 0.3] = NO_MATCH
-    distance = rng.uniform(0, GATE_M, 1000)
+    rot, trans = _pose(seed)
+    scan = _random_scan(rng, grid, rot, trans)
+    index = rng.integers(0, grid.points_c.shape[0] - 1, scan.shape[0])
+    index[rng.random(scan.shape[0]) < 0.3] = NO_MATCH
+    distance = rng.uniform(0, GATE_M, scan.shape[0])
     matched = index != NO_MATCH
 
-    active, mean, (sxx, sxy, syy) = active_statistics(grid, index, distance)
+    active, mean, h = pair_statistics(grid, scan, rot, trans, index, distance)
 
-    normals = grid.normals[index[matched]]
+    n = grid.normals[index[matched]]
+    lever = rot * scan[matched]  # p_j - t
+    jacobian = np.column_stack((n, n[:, 1] * lever.real - n[:, 0] * lever.imag))
     assert active == np.count_nonzero(matched)
     assert mean == pytest.approx(distance[matched].mean(), rel=1e-12)
-    np.testing.assert_allclose([[sxx, sxy], [sxy, syy]], normals.T @ normals, rtol=1e-12)
-    nothing = np.full(10, NO_MATCH)
-    assert active_statistics(grid, nothing, np.zeros(10))[:2] == (
-        0,
-        pytest.approx(np.nan, nan_ok=True),
-    )
+    np.testing.assert_allclose(h, jacobian.T @ jacobian, rtol=1e-12)
+    nothing = np.full(scan.shape[0], NO_MATCH)
+    active, mean, h = pair_statistics(grid, scan, rot, trans, nothing, distance)
+    assert (active, np.isnan(mean), np.abs(h).max()) == (0, True, 0.0)
