@@ -23,7 +23,9 @@ once, outside the timing; Open3D's ``registration_icp`` builds a KDTreeFlann of 
 every call and offers no way to pass one: its rows are timed as called and the tree build is
 reported. Open3D point-to-plane gets our map normals (z = 0): it is point-to-line in 2D.
 One thread everywhere: BLAS/OpenMP pinned to 1 before numpy is imported, ``num_threads=1``
-for small_gicp. The last line is a ``key=value`` summary.
+for small_gicp. On the Intel log a line says whether the error is convergence or the objective
+(`bench_floor`: many guesses per scan, their results' scatter and distance to the reference).
+The last line is a ``key=value`` summary.
 """
 
 from __future__ import annotations
@@ -246,7 +248,7 @@ def _mark_best(rows: list[dict]) -> list[dict]:
     return rows
 
 
-def bench_workload(w: Workload) -> tuple[list[dict], list[str]]:
+def bench_workload(w: Workload) -> tuple[list[dict], NearestPointGrid]:
     start = time.perf_counter()
     grid = build_nearest_grid(w.point_map)
     notes = [
@@ -276,7 +278,33 @@ def bench_workload(w: Workload) -> tuple[list[dict], list[str]]:
     print(f"\n- as the robot runs it, {robot['ok']:.1%} of the scans are trusted")
     for note in notes:
         print(f"- {note}")
-    return rows, notes
+    return rows, grid
+
+
+def bench_floor(w: Workload, grid: NearestPointGrid, seed: int, starts: int = 16) -> dict:
+    """Is the error convergence or the objective? Every 3rd scan from `starts` guesses (the
+    workload's noise): the per-scan median result's distance to the reference (the objective's
+    minimum against it), the results' scatter about that median, and ICP started AT it."""
+    rng = np.random.default_rng(seed + 3)
+    sigma = np.std(w.guesses - w.truths, axis=0)
+    bias, scatter, at_truth = [], [], []
+    for k in range(0, len(w.scans), 3):
+        guesses = w.truths[k] + rng.normal(size=(starts, 3)) * sigma
+        ends = np.array([localise(grid, w.scans[k], g).map_from_sensor for g in guesses])
+        middle = np.median(ends, axis=0)
+        bias.append(np.hypot(*(middle[:2] - w.truths[k, :2])))
+        scatter.append(np.median(np.hypot(*(ends[:, :2] - middle[:2]).T)))
+        at = localise(grid, w.scans[k], w.truths[k]).map_from_sensor
+        at_truth.append(np.hypot(*(at[:2] - w.truths[k, :2])))
+    out = {k: 1000 * float(np.median(v)) for k, v in
+           (("bias_mm", bias), ("scatter_mm", scatter), ("at_truth_mm", at_truth))}  # fmt: skip
+    print(
+        f"- {w.name}, robot defaults, every 3rd scan from {starts} guesses each: the median "
+        f"result is {out['bias_mm']:.1f} mm from the reference (median over scans), the "
+        f"results scatter {out['scatter_mm']:.1f} mm about it; started at the reference, "
+        f"{out['at_truth_mm']:.1f} mm"
+    )
+    return out
 
 
 def bench_relocalise(trials: int, seed: int) -> dict:
@@ -333,7 +361,10 @@ def main() -> int:
     if args.workload in ("sim", "both"):
         workloads.append(sim_workload(args.scans, args.seed))
     for w in workloads:
-        rows, _ = bench_workload(w)
+        rows, grid = bench_workload(w)
+        if w.name == "intel":
+            floor = bench_floor(w, grid, args.seed)
+            summary |= {f"intel_floor_{k}": f"{v:.1f}" for k, v in floor.items()}
         robot, line = rows[2], rows[1]
         summary[f"{w.name}_robot_median_ms"] = f"{robot['median_ms']:.3f}"
         summary[f"{w.name}_robot_err_mm"] = f"{robot['median_err_mm']:.1f}"
