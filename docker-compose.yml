@@ -10,7 +10,7 @@ x-broker-image: &broker-image
   image: fleet-elevator-broker:0.1.0
   build: .
 
-# what every broker process reads: the one place the broker's settings are set
+# what every process of the broker's image reads: the one place the broker's settings are set
 x-broker-env: &broker-env
   BROKER_SITE_FILE: /app/deploy/demo-site.yaml
   BROKER_DATABASE__URL: postgresql+asyncpg://broker@postgres:5432/broker
@@ -18,8 +18,33 @@ x-broker-env: &broker-env
   BROKER_LIVE__REDIS_URL: redis://redis:6379/0
   BROKER_ZENOH__MODE: client
   BROKER_ZENOH__CONNECT: '["tcp/zenoh-router:7448"]'
+
+# what a broker replica reads besides (docs/deploy.md, "Scaling out"): replicas on, the MQTT
+# bridge (only the arbiter's runs); each replica adds its own BROKER_REPLICA__ID and
+# BROKER_REPLICA__ADVERTISE_URL (its service name: where the other replica reaches it)
+x-replica-env: &replica-env
+  <<: *broker-env
+  BROKER_REPLICA__ENABLED: "true"
   BROKER_MQTT_BRIDGE__URL: mqtt://mosquitto:1883
   BROKER_MQTT_BRIDGE__PREFIX: fleet-broker
+
+# one broker replica: all but its environment, port and volume
+x-replica: &replica
+  <<: *broker-image
+  command: ["serve", "--host", "0.0.0.0", "--port", "8000"]
+  secrets: [postgres_password]
+  depends_on:
+    migrate: {condition: service_completed_successfully}
+    redis: {condition: service_healthy}
+    mosquitto: {condition: service_healthy}
+    zenoh-router: {condition: service_healthy}
+  healthcheck:  # ready: the database, Redis, and the arbiter (itself or the other) answer
+    test: ["CMD", "python", "-c", "import urllib.request; urllib.request.urlopen('http://127.0.0.1:8000/readyz', timeout=2)"]
+    interval: 10s
+    timeout: 3s
+    start_period: 30s
+    retries: 3
+  restart: unless-stopped
 
 services:
   postgres:
@@ -83,38 +108,26 @@ services:
       disable: true
     restart: "no"
 
+  # Two broker replicas on the same PostgreSQL, Redis and zenoh router: a lease in PostgreSQL
+  # makes one of them the arbiter, which drives the cars (and publishes on MQTT); the other
+  # forwards the REST API to it and takes over within about 7 s when it dies (docs/deploy.md)
   broker:
-    <<: *broker-image
-    command: ["serve", "--host", "0.0.0.0", "--port", "8000"]
-    environment: *broker-env
-    secrets: [postgres_password]
+    <<: *replica
+    environment:
+      <<: *replica-env
+      BROKER_REPLICA__ID: broker
+      BROKER_REPLICA__ADVERTISE_URL: http://broker:8000
     ports: ["8000:8000"]
     volumes: [broker-data:/app/data]
-    depends_on:
-      migrate: {condition: service_completed_successfully}
-      redis: {condition: service_healthy}
-      mosquitto: {condition: service_healthy}
-      zenoh-router: {condition: service_healthy}
-    healthcheck:
-      test: ["CMD", "python", "-c", "import urllib.request; urllib.request.urlopen('http://127.0.0.1:8000/readyz', timeout=2)"]
-      interval: 10s
-      timeout: 3s
-      start_period: 30s
-      retries: 3
-    restart: unless-stopped
 
-  # With replicas enabled (BROKER_REPLICA__*, docs/deploy.md "Scaling out"): a second broker,
-  # the same settings, its own replica id; the arbiter lets one of them drive the cars.
-  # broker-2:
-  #   <<: *broker-image
-  #   command: ["serve", "--host", "0.0.0.0", "--port", "8000"]
-  #   environment:
-  #     <<: *broker-env
-  #     BROKER_REPLICA__ID: broker-2
-  #   secrets: [postgres_password]
-  #   ports: ["8001:8000"]
-  #   depends_on: {migrate: {condition: service_completed_successfully}}
-  #   healthcheck: {test: ["CMD", "python", "-c", "import urllib.request; urllib.request.urlopen('http://127.0.0.1:8000/readyz', timeout=2)"]}
+  broker-2:
+    <<: *replica
+    environment:
+      <<: *replica-env
+      BROKER_REPLICA__ID: broker-2
+      BROKER_REPLICA__ADVERTISE_URL: http://broker-2:8000
+    ports: ["8001:8000"]
+    volumes: [broker-2-data:/app/data]
 
   emulator:  # the building: car, people and the add-on button device on tcp 7101
     <<: *broker-image
@@ -146,6 +159,7 @@ services:
     volumes: [robot-maps:/app/examples/paper-building/maps]
     depends_on:
       broker: {condition: service_healthy}
+      broker-2: {condition: service_healthy}
       emulator: {condition: service_healthy}
     healthcheck:  # its one dependency: the router's port
       test: ["CMD", "python", "-c", "import socket; socket.create_connection(('zenoh-router', 7448), 2)"]
@@ -167,4 +181,5 @@ volumes:
   redisdata:
   mosquitto-data:
   broker-data:
+  broker-2-data:
   robot-maps:

@@ -12,7 +12,7 @@ import pytest
 from pydantic import ValidationError
 from sqlalchemy.engine import make_url
 
-from broker.config import DatabaseSettings, Settings
+from broker.config import DatabaseSettings, Settings, replica_problem
 
 from .compose import ROOT, compose_config, service_env
 
@@ -34,9 +34,6 @@ def test_the_compose_file_is_valid_and_every_service_is_checked() -> None:
             continue
         check = service.get("healthcheck", {})
         assert check.get("test") and not check.get("disable"), f"{name} has no healthcheck"
-    depends = services["broker"]["depends_on"]
-    for name in ("redis", "mosquitto", "zenoh-router"):
-        assert depends[name] == {"condition": "service_healthy"}
     assert services["migrate"]["depends_on"]["postgres"] == {"condition": "service_healthy"}
 
 
@@ -72,9 +69,54 @@ def test_no_secret_is_written_in_the_file() -> None:
     assert ignored[:1] != [] and "*" in ignored
 
 
-def test_the_brokers_environment_is_valid_settings(monkeypatch) -> None:
-    env = service_env("broker")
-    assert env == service_env("migrate")
+def brokers(services: dict) -> dict[str, dict]:
+    """The services that run `serve`: the broker replicas."""
+    return {n: s for n, s in services.items() if (s.get("command") or [None])[0] == "serve"}
+
+
+def test_two_broker_replicas_share_the_services_each_its_own_id_and_url() -> None:
+    services = compose_config("demo")["services"]
+    replicas = brokers(services)
+    assert set(replicas) == {"broker", "broker-2"}
+    envs = {name: service_env(name) for name in replicas}
+    common = service_env("migrate")
+    for name, service in replicas.items():
+        env = envs[name]
+        assert env["BROKER_REPLICA__ENABLED"] == "true"
+        # where the other replica reaches it: its service name and the port it serves on
+        port = service["command"][service["command"].index("--port") + 1]
+        assert env["BROKER_REPLICA__ADVERTISE_URL"] == f"http://{name}:{port}"
+        assert env["BROKER_REPLICA__ID"] == name
+        assert {k: env[k] for k in common} == common  # one database, Redis, zenoh router
+        assert service["depends_on"] == {
+            "migrate": {"condition": "service_completed_successfully"},
+            **{s: {"condition": "service_healthy"} for s in ("redis", "mosquitto", "zenoh-router")},
+        }
+        assert "/readyz" in " ".join(service["healthcheck"]["test"])
+        assert service["secrets"] and service["restart"] == "unless-stopped"
+    one, two = (
+        {
+            k: v
+            for k, v in env.items()
+            if not k.startswith("BROKER_REPLICA__") or k.endswith("ENABLED")
+        }
+        for env in envs.values()
+    )
+    assert one == two  # the same settings but their own id and URL
+    assert len({e["BROKER_REPLICA__ID"] for e in envs.values()}) == 2
+    published = [p["published"] for s in replicas.values() for p in s["ports"]]
+    assert len(set(published)) == len(published) == 2
+    data = [str(v).split(":")[0] for s in replicas.values() for v in s["volumes"]]
+    assert len(set(data)) == 2  # each replica's own data volume
+    # the MQTT bridge belongs to the brokers (the arbiter's runs), not to the other processes
+    for name in ("migrate", "robots"):
+        assert not [k for k in service_env(name) if k.startswith("BROKER_MQTT_BRIDGE__")]
+    assert set(services["robots"]["depends_on"]) >= set(replicas)
+
+
+@pytest.mark.parametrize("replica", ["broker", "broker-2"])
+def test_each_brokers_environment_is_valid_replica_settings(replica: str, monkeypatch) -> None:
+    env = service_env(replica)
     env.pop("BROKER_DATABASE__PASSWORD_FILE")  # a compose secret: only in the container
     for key in [k for k in os.environ if k.startswith("BROKER_")]:
         monkeypatch.delenv(key)
@@ -83,6 +125,8 @@ def test_the_brokers_environment_is_valid_settings(monkeypatch) -> None:
     settings = Settings()
     assert settings.zenoh.mode == "client" and settings.zenoh.connect
     assert settings.mqtt_bridge.url is not None and settings.live.redis_url is not None
+    assert settings.replica.enabled and settings.replica.id == replica
+    assert replica_problem(settings) is None  # PostgreSQL and Redis
 
 
 def test_the_dockerfile_is_multi_stage_pinned_non_root_and_health_checked() -> None:
