@@ -13,7 +13,7 @@ import logging
 import socket
 from collections.abc import AsyncIterator, Awaitable, Callable
 from contextlib import asynccontextmanager
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import uvicorn
 import zenoh
@@ -54,7 +54,7 @@ from broker.stats.router import router as stats_router
 from broker.stream import router as events_router
 from elevator_adapters.base import ElevatorAdapter
 from elevator_adapters.factory import open_adapter
-from fleet_tasks import Clock, TaskState
+from fleet_tasks import Clock, Supervisor, TaskState
 from site_model import ElevatorSpec, Site
 
 log = logging.getLogger(__name__)
@@ -69,6 +69,9 @@ class _Driving:
 
     engine: Engine
     robot_api: ZenohApi | None
+    # what takes the engine's events out (the MQTT bridge): stopped last, so that the cars
+    # stop at once even when Mosquitto is out of reach, and after the last changes went out
+    followers: Supervisor = field(default_factory=Supervisor)
 
     async def stop(self, *, flush: bool = True) -> None:
         """Gracefully (`flush`): no new zenoh query, the engine stops and stores what is
@@ -79,6 +82,7 @@ class _Driving:
             await self.engine.stop(flush=flush)
         if self.robot_api is not None:
             await self.robot_api.aclose()
+        await self.followers.aclose()
 
 
 def create_app(
@@ -139,7 +143,7 @@ def create_app(
                 bridge = MqttBridge(
                     settings.mqtt_bridge, site=site.name, bus=bus, state=bridge_state
                 )
-                engine.supervisor.spawn("mqtt-bridge", bridge.run)
+                driving.followers.spawn("mqtt-bridge", bridge.run)
             if driving.robot_api is not None:
                 driving.robot_api.serve()
         except BaseException:
@@ -175,7 +179,7 @@ def create_app(
         app.state.authenticator = authenticator
         app.state.store = live
         app.state.site = site
-        app.state.replica = None
+        app.state.replica = app.state.driving = None
         own_session = zenoh_session is None and settings.zenoh.enabled
         session = open_session(settings.zenoh) if own_session else zenoh_session
         app.state.zenoh_session = session
@@ -189,7 +193,7 @@ def create_app(
                 bus = EventBus(queue_size=events.queue_size, replay_size=events.replay_size)
                 app.state.bus = app.state.readers_bus = bus
                 driving = await drive(bus)
-                app.state.engine = driving.engine
+                app.state.engine, app.state.driving = driving.engine, driving
                 driving.engine.supervisor.spawn("token-usage", authenticator.run)
                 _started(freeze_gc)
                 try:
@@ -273,6 +277,7 @@ async def _readiness(app: FastAPI) -> tuple[dict[str, object], int]:
 
     replica: Replica | None = app.state.replica
     engine: Engine | None = app.state.engine
+    driving: _Driving | None = app.state.driving
     probes = {"database": database, "live_store": app.state.store.ping}
     if replica is not None:
         probes["event_stream"] = app.state.stream.ping
@@ -294,6 +299,8 @@ async def _readiness(app: FastAPI) -> tuple[dict[str, object], int]:
     if engine is not None:
         checks["engine"] = "ok" if engine.started else "not started"
         tasks |= engine.supervisor.status()
+    if driving is not None:
+        tasks |= driving.followers.status()
     elif replica is None:
         checks["engine"] = "not started"
     for name, status in tasks.items():

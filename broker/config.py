@@ -203,7 +203,10 @@ class MqttBridgeSettings(_Group):
         default="fleet-broker", pattern=r"^[^#+\s]+$", description="topic prefix (no + or #)"
     )
     client_id: str | None = Field(
-        default=None, max_length=64, description="MQTT client id (default: a random one)"
+        default=None,
+        max_length=64,
+        description="MQTT client id (default: fleet-broker-bridge:<prefix>/<site>, one per site: "
+        "the next bridge, a replica's after a takeover, takes over the session)",
     )
     keepalive_s: int = Field(default=10, ge=1, le=3600, description="MQTT keepalive")
     terminal_retain_s: float = Field(

@@ -24,7 +24,6 @@ import asyncio
 import contextlib
 import heapq
 import time
-import uuid
 from collections.abc import Awaitable, Callable, Coroutine
 from typing import Any
 from urllib.parse import unquote, urlsplit
@@ -63,7 +62,11 @@ class MqttBridge:
         self._settings, self._bus, self._state = settings, bus, state
         self.base = f"{settings.prefix.rstrip('/')}/{site}"
         self.status_topic = f"{self.base}/status"
-        self._client_id = settings.client_id or f"fleet-broker-bridge-{uuid.uuid4().hex[:12]}"
+        # one client id per site and prefix: the bridge that comes next (another replica's
+        # after a takeover, or a restarted broker's) takes over the MQTT session of the one
+        # before, and Mosquitto drops that one's connection (its Last Will goes out then,
+        # before this one's "online"), so a stale connection's Last Will cannot come later
+        self.client_id = settings.client_id or f"fleet-broker-bridge:{self.base}"
         self._to_clear: list[tuple[float, str]] = []  # (monotonic deadline, ride id): a heap
         self._cleared_at: dict[str, float] = {}  # the deadline each ended ride waits for
 
@@ -77,7 +80,7 @@ class MqttBridge:
         will = aiomqtt.Will(self.status_topic, OFFLINE, qos=QOS, retain=True)
         async with (
             aiomqtt.Client(
-                self._host, self._port, identifier=self._client_id, will=will,
+                self._host, self._port, identifier=self.client_id, will=will,
                 username=self._username, password=self._password,
                 keepalive=self._settings.keepalive_s, timeout=5.0,
             ) as client,

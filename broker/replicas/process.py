@@ -31,6 +31,7 @@ DRAIN_S = 0.5  # a term that ends gives its last events this long to reach the s
 
 class Driving(Protocol):
     engine: Engine
+    followers: Supervisor
 
     async def stop(self, *, flush: bool = True) -> None: ...
 
@@ -56,7 +57,7 @@ async def replica_process(
     app.state.readers_bus = await stream.readers_bus(
         queue_size=events.queue_size, replay_size=events.replay_size
     )
-    app.state.engine = app.state.bus = None
+    app.state.engine = app.state.bus = app.state.driving = None
     app.state.stream = stream
     app.state.forwarder = httpx.AsyncClient(timeout=options.forward_timeout_s)
 
@@ -72,7 +73,7 @@ async def replica_process(
             self._stack = stack  # holds the subscription
 
         async def stop(self) -> None:
-            app.state.engine = app.state.bus = None
+            app.state.engine = app.state.bus = app.state.driving = None
             await self.driving.stop(flush=False)
             await cancel_and_wait(self._appending)
             with contextlib.suppress(TimeoutError):
@@ -95,7 +96,7 @@ async def replica_process(
         except BaseException:
             await stack.aclose()
             raise
-        app.state.engine, app.state.bus = driving.engine, bus
+        app.state.engine, app.state.bus, app.state.driving = driving.engine, bus, driving
         return Term(driving, appending, subscription, stack)
 
     replica = Replica(lease=lease, settings=options, start_term=start_term)

@@ -168,12 +168,17 @@ async def wait_for(predicate, *, within_s: float = 10.0, every: float = 0.05):
 class TcpProxy:
     """A loopback TCP proxy to `target_port` that a test can cut, to partition a process from
     a server: `cut()` closes every connection and leaves new ones hanging, accepted and never
-    forwarded (a black hole: the client waits for its own timeouts); `heal()` forwards again."""
+    forwarded (a black hole: the client waits for its own timeouts); `freeze()` keeps every
+    connection open but forwards nothing more (a silent partition: only the peers' own
+    keepalives can tell); `heal()` forwards again. `connections` counts those forwarded."""
 
     def __init__(self, target_port: int) -> None:
         self.target_port = target_port
         self.port = 0
         self.cut_off = False
+        self.connections = 0
+        self._flowing = asyncio.Event()
+        self._flowing.set()
         self._server: asyncio.Server | None = None
         self._writers: set[asyncio.StreamWriter] = set()
         self._tasks: set[asyncio.Task[None]] = set()
@@ -196,8 +201,13 @@ class TcpProxy:
         self.cut_off = True
         self._close_all()
 
+    def freeze(self) -> None:
+        self.cut_off = True
+        self._flowing.clear()
+
     def heal(self) -> None:
         self.cut_off = False
+        self._flowing.set()
         self._close_all()  # the held connections fail now, so their clients connect again
 
     def _close_all(self) -> None:
@@ -215,6 +225,7 @@ class TcpProxy:
             writer.transport.abort()
             return
         self._writers.add(up_writer)
+        self.connections += 1
         for source, sink in ((reader, up_writer), (up_reader, writer)):
             task = asyncio.create_task(self._pipe(source, sink, (writer, up_writer)))
             self._tasks.add(task)
@@ -228,6 +239,7 @@ class TcpProxy:
     ) -> None:
         try:
             while data := await source.read(65536):
+                await self._flowing.wait()
                 sink.write(data)
                 await sink.drain()
         except OSError:

@@ -33,7 +33,6 @@ from broker.outbox import Fenced
 from broker.replicas.lease import Lease
 from broker.replicas.replica import Replica
 from site_model import load_site
-from tests.conftest import _Databases
 
 from .harness import TcpProxy, emulated_site, free_port, make_token, wait_for
 
@@ -42,17 +41,6 @@ pytestmark = [pytest.mark.postgres, pytest.mark.redis]
 SITE = load_site(Path(__file__).resolve().parents[2] / "examples/paper-building/site.yaml")
 REDIS_URL = "redis://127.0.0.1:6379/0"
 PG_PORT = 5432
-
-
-@pytest.fixture
-def pg_url(tmp_path: Path):
-    """A new, migrated PostgreSQL database for this test alone."""
-    databases = _Databases("postgresql", tmp_path)
-    url = databases.new()
-    try:
-        yield url
-    finally:
-        databases.drop_all()
 
 
 @pytest.fixture
@@ -241,9 +229,16 @@ class Process:
     """One `elevator-broker serve` replica."""
 
     def __init__(
-        self, name: str, database_url: str, site_file: Path, prefix: str, *, zenoh: bool = False
+        self,
+        name: str,
+        database_url: str,
+        site_file: Path,
+        prefix: str,
+        *,
+        zenoh: bool = False,
+        env: dict[str, str] | None = None,
     ) -> None:
-        self.name, self.port = name, free_port()
+        self.name, self.port, self.env = name, free_port(), env or {}
         self.zenoh = f"tcp/127.0.0.1:{free_port()}" if zenoh else None
         self.url = f"http://127.0.0.1:{self.port}"
         self.database_url, self.site_file, self.prefix = database_url, site_file, prefix
@@ -264,6 +259,7 @@ class Process:
             "BROKER_REPLICA__RENEW_S": str(RENEW_S),
             "BROKER_ADAPTERS__CONNECT_TIMEOUT_S": "1",
             "BROKER_ADAPTERS__BACKOFF_MAX_S": "0.5",
+            **self.env,
         }
         output = (log_dir / f"{self.name}.log").open("ab")
         self.process = await asyncio.create_subprocess_exec(
@@ -398,8 +394,14 @@ class Scene:
 
 @contextlib.asynccontextmanager
 async def _scene(
-    pg_url: str, tmp_path: Path, *, a_database_url: str | None = None, zenoh: bool = False
+    pg_url: str,
+    tmp_path: Path,
+    *,
+    a_database_url: str | None = None,
+    zenoh: bool = False,
+    env: dict[str, dict[str, str]] | None = None,
 ):
+    """Replicas a (the arbiter) and b (the standby); `env`: settings of each, by name."""
     await upgrade_database(pg_url)
     admin = await make_token(pg_url)
     robot = await make_token(pg_url, robot="amr-1")
@@ -407,8 +409,9 @@ async def _scene(
     async with emulated_site(SITE) as (emulator, site):
         site_file = tmp_path / "site.yaml"
         site_file.write_text(yaml.safe_dump(site.model_dump(mode="json", exclude={"base_dir"})))
-        a = Process("a", a_database_url or pg_url, site_file, prefix, zenoh=zenoh)
-        b = Process("b", pg_url, site_file, prefix, zenoh=zenoh)
+        env = env or {}
+        a = Process("a", a_database_url or pg_url, site_file, prefix, zenoh=zenoh, env=env.get("a"))
+        b = Process("b", pg_url, site_file, prefix, zenoh=zenoh, env=env.get("b"))
         try:
             await a.start(tmp_path)
             await wait_for(lambda: _is(a.role(), "arbiter"), within_s=30)
