@@ -104,7 +104,7 @@ services:
     secrets: [postgres_password]
     depends_on:
       postgres: {condition: service_healthy}
-    healthcheck:  # it runs once; the broker waits for it to have succeeded, not for this
+    healthcheck:  # it runs once; the brokers wait for it to have succeeded, not for this
       disable: true
     restart: "no"
 

@@ -14,7 +14,6 @@ import subprocess
 import uuid
 from pathlib import Path
 
-import httpx
 import pytest
 
 from .harness import TcpProxy, wait_for
@@ -51,11 +50,8 @@ async def test_only_the_arbiter_publishes_and_a_takeover_leaves_the_new_one_onli
         try:
             async with (
                 _scene(pg_url, tmp_path, a_database_url=cut_url, env=env) as scene,
-                httpx.AsyncClient(
-                    base_url=scene.b.url, headers={"Authorization": f"Bearer {scene.robot}"},
-                    timeout=15,
-                ) as robot,
-            ):  # fmt: skip
+                scene.robot_client() as robot,
+            ):
                 # the arbiter's bridge publishes the present; the standby's never connects
                 status = await asub(MQTT_PORT, f"{base}/status", count=1)
                 assert [m[3] for m in status] == ["online"]

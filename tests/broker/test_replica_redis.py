@@ -50,21 +50,19 @@ async def _cut_off(replica: Process) -> bool:
     return ready["code"] == 503 and ready["checks"]["event_stream"].startswith("error")
 
 
-@pytest.mark.parametrize("cut", ["arbiter", "standby"])
 async def test_a_replica_cut_from_redis_keeps_its_role_and_its_readers_get_every_event(
-    pg_url: str, tmp_path: Path, cut: str
+    pg_url: str, tmp_path: Path
 ) -> None:
-    name = "a" if cut == "arbiter" else "b"
-    async with TcpProxy(REDIS_PORT) as proxy:
-        env = {name: {"BROKER_LIVE__REDIS_URL": f"redis://127.0.0.1:{proxy.port}/0"}}
+    """The standby cut while the robot asks and boards; then the arbiter while it rides."""
+    async with TcpProxy(REDIS_PORT) as to_a, TcpProxy(REDIS_PORT) as to_b:
+        env = {
+            name: {"BROKER_LIVE__REDIS_URL": f"redis://127.0.0.1:{proxy.port}/0"}
+            for name, proxy in (("a", to_a), ("b", to_b))
+        }
         async with (
             _scene(pg_url, tmp_path, env=env, zenoh=True) as scene,
-            httpx.AsyncClient(
-                base_url=scene.b.url, headers={"Authorization": f"Bearer {scene.robot}"},
-                timeout=15,
-            ) as robot,
-        ):  # fmt: skip
-            cut_off = scene.a if cut == "arbiter" else scene.b
+            scene.robot_client() as robot,
+        ):
             link = await BrokerLink.open(
                 SITE.name, scene.robot, connect=[scene.a.zenoh], robot_id="amr-1"
             )
@@ -80,26 +78,35 @@ async def test_a_replica_cut_from_redis_keeps_its_role_and_its_readers_get_every
                 asyncio.create_task(_read_events(r.url, scene.admin, on[r.name]))
                 for r in (scene.a, scene.b)
             ]
+
+            async def seen(events: list[dict], state: str) -> bool:
+                return state in _states(events, ride["id"])
+
             try:
+                # the standby cut: it forwards the robot's requests all the same
+                to_b.cut()
+                await wait_for(lambda: _cut_off(scene.b), within_s=30)
                 ride = await _board(scene, robot)  # through the standby, forwarded
-                for events in on.values():
-                    await wait_for(lambda e=events: _true("boarding" in _states(e, ride["id"])))
-                proxy.cut()
-                await wait_for(lambda: _cut_off(cut_off), within_s=30)
-                # the rides go on: the arbiter drives the car, the standby forwards
+                await wait_for(lambda: seen(on["a"], "boarding"))
+                assert not await seen(on["b"], "boarding")  # its readers wait for Redis
+                assert (await scene.a.role(), await scene.b.role()) == ("arbiter", "standby")
+                to_b.heal()
+                await wait_for(lambda: seen(on["b"], "boarding"), within_s=30)
+                await wait_for(lambda: _is_ready(scene.b), within_s=30)
+                # the arbiter cut: it drives the car to the end all the same
+                to_a.cut()
+                await wait_for(lambda: _cut_off(scene.a), within_s=30)
                 done = await _ride_on(scene, robot, ride)
                 assert (await scene.a.role(), await scene.b.role()) == ("arbiter", "standby")
-                # the arbiter's zenoh subscribers got it all, from the arbiter's own bus
+                # the arbiter's zenoh subscribers got it all, from the arbiter's own bus ...
                 await wait_for(lambda: _true("completed" in on_zenoh))
-                # ... while the cut replica's readers could not see the end yet
-                assert "completed" not in _states(on[name], ride["id"])
-                proxy.heal()
+                # ... while no replica's readers could see the end yet (not in the stream)
+                assert not await seen(on["a"], "completed")
+                assert not await seen(on["b"], "completed")
+                to_a.heal()
                 for events in on.values():
-                    await wait_for(
-                        lambda e=events: _true("completed" in _states(e, ride["id"])),
-                        within_s=30,
-                    )
-                await wait_for(lambda: _is_ready(cut_off), within_s=30)
+                    await wait_for(lambda e=events: seen(e, "completed"), within_s=30)
+                await wait_for(lambda: _is_ready(scene.a), within_s=30)
                 history = (await _get(scene.b.url, scene.admin, f"/api/v1/rides/{ride['id']}"))[
                     "history"
                 ]
@@ -115,7 +122,7 @@ async def test_a_replica_cut_from_redis_keeps_its_role_and_its_readers_get_every
     assert on["a"] == on["b"]
     ids = [e["id"] for e in on["a"]]
     assert ids == sorted(set(ids))
-    # ... every change of the ride, none lost in the cut
+    # ... every change of the ride, none lost in the cuts
     states = [h["to_state"] for h in history]
     assert _squeeze(_states(on["a"], ride["id"])) == _squeeze(states)
 

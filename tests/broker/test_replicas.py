@@ -387,6 +387,11 @@ class Scene:
     def car(self):
         return self.emulator.cars["E1"].car
 
+    def robot_client(self) -> httpx.AsyncClient:
+        """The robot's REST client, on the standby (b)."""
+        headers = {"Authorization": f"Bearer {self.robot}"}
+        return httpx.AsyncClient(base_url=self.b.url, headers=headers, timeout=15)
+
     async def door_open_at(self, floor: str) -> bool:
         car = self.car()
         return car.level_floor == floor and car.door_fraction > 0.3
@@ -496,11 +501,8 @@ async def test_kill_the_arbiter_mid_ride_the_standby_takes_over_and_the_ride_com
     async with _device_log() as device, _scene(pg_url, tmp_path) as scene:
         events: list[dict] = []
         reading = asyncio.create_task(_read_events(scene.b.url, scene.admin, events))
-        headers = {"Authorization": f"Bearer {scene.robot}"}
         try:
-            async with httpx.AsyncClient(
-                base_url=scene.b.url, headers=headers, timeout=15
-            ) as robot:
+            async with scene.robot_client() as robot:
                 ride = await _board(scene, robot)  # through the standby, forwarded
                 scene.a.kill()  # the robot in the car's door, the door held by a
                 killed = time.monotonic()
@@ -539,11 +541,8 @@ async def test_an_arbiter_cut_from_postgresql_steps_down_and_the_other_takes_ove
         async with (
             _device_log() as device,
             _scene(pg_url, tmp_path, a_database_url=cut_url) as scene,
-            httpx.AsyncClient(
-                base_url=scene.b.url, headers={"Authorization": f"Bearer {scene.robot}"},
-                timeout=15,
-            ) as robot,
-        ):  # fmt: skip
+            scene.robot_client() as robot,
+        ):
             on_b: list[dict] = []
             on_a: list[dict] = []
             reading = asyncio.create_task(_read_events(scene.b.url, scene.admin, on_b))
