@@ -31,10 +31,9 @@ from broker import errors
 from broker.audit.router import router as audit_router
 from broker.auth.authenticator import Authenticator
 from broker.auth.router import router as me_router
-from broker.bridges.mqtt import MqttBridge
+from broker.bridges.mqtt import MqttBridge, Present
 from broker.building.router import router as site_router
 from broker.config import Settings, adapter_options, replica_problem
-from broker.core.ride import Ride
 from broker.db import create_engine, create_read_engine, create_sessionmaker
 from broker.elevators.router import router as elevators_router
 from broker.engine import Engine
@@ -45,11 +44,10 @@ from broker.replicas.process import replica_process
 from broker.replicas.replica import Replica
 from broker.replicas.router import router as replica_router
 from broker.rides.router import router as rides_router
-from broker.rides.service import active_rides
+from broker.rides.service import active_rides, ended_since, to_datetime
 from broker.robot_api.service import RobotApi
 from broker.robot_api.transport import ZenohApi, open_session
 from broker.robots.router import router as robots_router
-from broker.snapshots import CarSnapshot
 from broker.stats.router import router as stats_router
 from broker.stream import router as events_router
 from elevator_adapters.base import ElevatorAdapter
@@ -136,9 +134,11 @@ def create_app(
             if settings.mqtt_bridge.url is not None:  # the arbiter's, with replicas
                 readers = app.state.readers
 
-                async def bridge_state() -> tuple[list[CarSnapshot], list[Ride]]:
+                async def bridge_state(since: float) -> Present:
                     async with readers() as session:  # stored before their events go out
-                        return engine.cars(), await active_rides(session)
+                        rides = await active_rides(session)
+                        ended = await ended_since(session, to_datetime(since))
+                    return Present(engine.cars(), rides, ended)
 
                 bridge = MqttBridge(
                     settings.mqtt_bridge, site=site.name, bus=bus, state=bridge_state

@@ -12,10 +12,12 @@ Topics, under ``<prefix>/<site>``, every message retained and QoS 1::
 `run` is one connection: it subscribes to the `EventBus` first, then publishes "online" and
 the whole current state (every car; every ride not ended, as stored), then each event in the
 bus's order (a ride's events are published once it is stored, so the stored state is never
-behind the events that follow; one may repeat it). A
-lost connection raises `aiomqtt.MqttError`; the engine's supervisor runs it again with
-backoff, and the new connection publishes the whole state again, so a subscriber that comes
-back, or a Mosquitto that restarted without persistence, sees the present.
+behind the events that follow; one may repeat it). It also clears in their time the rides
+that ended lately, read from the database: the bridge before it (another replica's, or a
+process's before a restart) may not have. A lost connection raises `aiomqtt.MqttError`; the
+supervisor runs it again with backoff, and the new connection publishes the whole state
+again, so a subscriber that comes back, or a Mosquitto that restarted without persistence,
+sees the present.
 """
 
 from __future__ import annotations
@@ -25,6 +27,7 @@ import contextlib
 import heapq
 import time
 from collections.abc import Awaitable, Callable, Coroutine
+from dataclasses import dataclass
 from typing import Any
 from urllib.parse import unquote, urlsplit
 
@@ -38,10 +41,24 @@ from broker.rides.schemas import RideOut
 from broker.snapshots import CarSnapshot
 from fleet_tasks import cancel_and_wait
 
-__all__ = ["MqttBridge"]
+__all__ = ["MqttBridge", "Present"]
 
 QOS = 1
 ONLINE, OFFLINE = b"online", b"offline"
+# on connecting, the rides that ended this long before `terminal_retain_s` are cleared too:
+# those that came due while no bridge ran (a takeover, a restart)
+LATE_S = 60.0
+
+
+@dataclass(frozen=True, slots=True)
+class Present:
+    """What a new connection publishes: every car and every ride not ended, as stored; and
+    (id, Unix time it ended) of the rides ended since the time asked, to clear in their time
+    (the bridge before this one, another replica's or process's, may not have)."""
+
+    cars: list[CarSnapshot]
+    rides: list[Ride]
+    ended: list[tuple[str, float]]
 
 
 class MqttBridge:
@@ -51,7 +68,7 @@ class MqttBridge:
         *,
         site: str,
         bus: EventBus,
-        state: Callable[[], Awaitable[tuple[list[CarSnapshot], list[Ride]]]],
+        state: Callable[[float], Awaitable[Present]],
     ) -> None:
         if settings.url is None:
             raise ValueError("the MQTT bridge needs BROKER_MQTT_BRIDGE__URL")
@@ -104,11 +121,14 @@ class MqttBridge:
 
     async def _publish_all(self, client: aiomqtt.Client, subscription: Subscription) -> None:
         await client.publish(self.status_topic, ONLINE, qos=QOS, retain=True)
-        cars, rides = await self._state()
-        for car in cars:
+        retain_s = self._settings.terminal_retain_s
+        present = await self._state(time.time() - retain_s - LATE_S)
+        for car in present.cars:
             await self._car(client, car)
-        for ride in rides:
+        for ride in present.rides:
             await self._ride(client, ride)
+        for ride_id, ended_at in present.ended:
+            self._clear_later(ride_id, time.monotonic() + ended_at + retain_s - time.time())
         while True:
             event = await self._next(subscription)
             if event is not None:
@@ -139,10 +159,15 @@ class MqttBridge:
     async def _ride(self, client: aiomqtt.Client, ride: Ride) -> None:
         payload = RideOut.of(ride).model_dump_json()
         await client.publish(self.ride_topic(ride.id), payload, qos=QOS, retain=True)
-        if ride.terminal and ride.id not in self._cleared_at:
-            deadline = time.monotonic() + self._settings.terminal_retain_s
-            self._cleared_at[ride.id] = deadline
-            heapq.heappush(self._to_clear, (deadline, ride.id))
+        if ride.terminal:
+            self._clear_later(ride.id, time.monotonic() + self._settings.terminal_retain_s)
+
+    def _clear_later(self, ride_id: str, deadline: float) -> None:
+        """Clear the ended ride's retained message at `deadline` (monotonic), unless due
+        already."""
+        if ride_id not in self._cleared_at:
+            self._cleared_at[ride_id] = deadline
+            heapq.heappush(self._to_clear, (deadline, ride_id))
 
     async def _clear_due(self, client: aiomqtt.Client) -> None:
         now = time.monotonic()

@@ -154,6 +154,16 @@ async def active_rides(session: AsyncSession) -> list[Ride]:
     return [row_to_ride(row) for row in rows]
 
 
+async def ended_since(session: AsyncSession, since: datetime) -> list[tuple[str, float]]:
+    """(id, Unix time it ended) of every ride that ended at `since` or later."""
+    rows = await session.execute(
+        select(RideRow.id, RideRow.updated_at).where(
+            RideRow.state.in_([s.value for s in TERMINAL]), RideRow.updated_at >= since
+        )
+    )
+    return [(ride_id, to_seconds(ended)) for ride_id, ended in rows]
+
+
 async def list_rides(
     session: AsyncSession,
     *,

@@ -24,6 +24,7 @@ pytestmark = [pytest.mark.postgres, pytest.mark.redis, pytest.mark.mqtt, pytest.
 
 MQTT_PORT = 1883
 KEEPALIVE_S = 6  # a silent connection's Last Will would come 1.5 x this after it went quiet
+RETAIN_S = 10  # an ended ride's retained message is cleared this long after it ended
 
 
 async def test_only_the_arbiter_publishes_and_a_takeover_leaves_the_new_one_online(
@@ -31,7 +32,7 @@ async def test_only_the_arbiter_publishes_and_a_takeover_leaves_the_new_one_onli
 ) -> None:
     prefix = f"test-replica-bridge-{uuid.uuid4().hex[:8]}"
     base = f"{prefix}/{SITE.name}"
-    ride_id = None
+    ride_id = ended_id = None
     async with (
         TcpProxy(PG_PORT) as pg,
         TcpProxy(MQTT_PORT) as mqtt_a,
@@ -43,6 +44,7 @@ async def test_only_the_arbiter_publishes_and_a_takeover_leaves_the_new_one_onli
                 "BROKER_MQTT_BRIDGE__URL": f"mqtt://127.0.0.1:{proxy.port}",
                 "BROKER_MQTT_BRIDGE__PREFIX": prefix,
                 "BROKER_MQTT_BRIDGE__KEEPALIVE_S": str(KEEPALIVE_S),
+                "BROKER_MQTT_BRIDGE__TERMINAL_RETAIN_S": str(RETAIN_S),
             }
 
         cut_url = pg_url.replace(f":{PG_PORT}/", f":{pg.port}/")
@@ -57,6 +59,13 @@ async def test_only_the_arbiter_publishes_and_a_takeover_leaves_the_new_one_onli
                 assert [m[3] for m in status] == ["online"]
                 (car,) = await asub(MQTT_PORT, f"{base}/elevators/E1", count=1)
                 assert car[:2] == ("1", "1") and json.loads(car[3])["id"] == "E1"
+                # a ride that ends under a: its message is to be cleared RETAIN_S later
+                body = {"client_request_id": "r-0", "origin": "1", "destination": "0"}
+                ended_id = (await _retrying(robot, "POST", "/api/v1/rides", json=body)).json()["id"]
+                cancel = {"reason": "test"}
+                url = f"/api/v1/rides/{ended_id}/cancel"
+                assert (await _retrying(robot, "POST", url, json=cancel)).status_code == 200
+                assert await _retained(f"{base}/rides/{ended_id}") == "cancelled"
                 body = {"client_request_id": "r-1", "origin": "3", "destination": "0"}
                 answer = await _retrying(robot, "POST", "/api/v1/rides", json=body)
                 assert answer.status_code == 201, answer.text
@@ -84,16 +93,14 @@ async def test_only_the_arbiter_publishes_and_a_takeover_leaves_the_new_one_onli
                 assert status[:2] == ("1", "1") and status[3] == "online"
 
                 # the new arbiter's state is what is retained
-                answer = await _retrying(
-                    robot, "POST", f"/api/v1/rides/{ride_id}/cancel", json={"reason": "test"}
-                )
+                url = f"/api/v1/rides/{ride_id}/cancel"
+                answer = await _retrying(robot, "POST", url, json=cancel)
                 assert answer.json()["state"] == "cancelled", answer.text
-
-                async def cancelled_retained() -> bool:
-                    (message,) = await asub(MQTT_PORT, f"{base}/rides/{ride_id}", count=1)
-                    return bool(json.loads(message[3])["state"] == "cancelled")
-
-                await wait_for(cancelled_retained, within_s=10)
+                assert await _retained(f"{base}/rides/{ride_id}") == "cancelled"
+                # both ended rides' messages cleared in their time: the one that ended under
+                # a too (b read when from the database)
+                for ride in (ended_id, ride_id):
+                    await wait_for(lambda r=ride: _gone(f"{base}/rides/{r}"), within_s=30)
                 pg.heal()
                 mqtt_a.heal()
                 await wait_for(lambda: _arbiter_seen_by(scene.a, "b"), within_s=30)
@@ -101,7 +108,7 @@ async def test_only_the_arbiter_publishes_and_a_takeover_leaves_the_new_one_onli
                 assert mqtt_a.connections == 1  # a standby's bridge stays off
         finally:
             for topic in ["status", "elevators/E1", "elevators/E2"] + (
-                [f"rides/{ride_id}"] if ride_id else []
+                [f"rides/{r}" for r in (ride_id, ended_id) if r]
             ):
                 clear = ["mosquitto_pub", "-r", "-n", "-q", "1", "-t", f"{base}/{topic}"]
                 await asyncio.to_thread(subprocess.run, clear)
@@ -109,3 +116,15 @@ async def test_only_the_arbiter_publishes_and_a_takeover_leaves_the_new_one_onli
 
 async def _true(value):
     return value
+
+
+async def _retained(topic: str) -> str | None:
+    """The state in the ride's retained message; None if there is none."""
+    messages = await asub(MQTT_PORT, topic, count=1, wait_s=2)
+    if not messages or messages[0][0] != "1" or len(messages[0]) < 4 or not messages[0][3]:
+        return None
+    return str(json.loads(messages[0][3])["state"])
+
+
+async def _gone(topic: str) -> bool:
+    return await _retained(topic) is None
