@@ -299,10 +299,10 @@ async def _readiness(app: FastAPI) -> tuple[dict[str, object], int]:
     if engine is not None:
         checks["engine"] = "ok" if engine.started else "not started"
         tasks |= engine.supervisor.status()
-    if driving is not None:
-        tasks |= driving.followers.status()
     elif replica is None:
         checks["engine"] = "not started"
+    if driving is not None:
+        tasks |= driving.followers.status()
     for name, status in tasks.items():
         if status.state is not TaskState.running:
             checks[f"task:{name}"] = f"{status.state}: {status.last_error or 'ended'}"
