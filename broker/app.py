@@ -68,7 +68,7 @@ class _Driving:
     engine: Engine
     robot_api: ZenohApi | None
     # what takes the engine's events out (the MQTT bridge): stopped last, so that the cars
-    # stop at once even when Mosquitto is out of reach, and after the last changes went out
+    # stop at once even when Mosquitto is out of reach (its "offline" may wait 2 s)
     followers: Supervisor = field(default_factory=Supervisor)
 
     async def stop(self, *, flush: bool = True) -> None:
