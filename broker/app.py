@@ -13,7 +13,7 @@ import logging
 import socket
 from collections.abc import AsyncIterator, Awaitable, Callable
 from contextlib import asynccontextmanager
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import uvicorn
 import zenoh
@@ -31,10 +31,9 @@ from broker import errors
 from broker.audit.router import router as audit_router
 from broker.auth.authenticator import Authenticator
 from broker.auth.router import router as me_router
-from broker.bridges.mqtt import MqttBridge
+from broker.bridges.mqtt import MqttBridge, Present
 from broker.building.router import router as site_router
 from broker.config import Settings, adapter_options, replica_problem
-from broker.core.ride import Ride
 from broker.db import create_engine, create_read_engine, create_sessionmaker
 from broker.elevators.router import router as elevators_router
 from broker.engine import Engine
@@ -45,17 +44,16 @@ from broker.replicas.process import replica_process
 from broker.replicas.replica import Replica
 from broker.replicas.router import router as replica_router
 from broker.rides.router import router as rides_router
-from broker.rides.service import active_rides
+from broker.rides.service import active_rides, ended_since, to_datetime
 from broker.robot_api.service import RobotApi
 from broker.robot_api.transport import ZenohApi, open_session
 from broker.robots.router import router as robots_router
-from broker.snapshots import CarSnapshot
 from broker.stats.router import router as stats_router
 from broker.stream import render
 from broker.stream import router as events_router
 from elevator_adapters.base import ElevatorAdapter
 from elevator_adapters.factory import open_adapter
-from fleet_tasks import Clock, TaskState
+from fleet_tasks import Clock, Supervisor, TaskState
 from site_model import ElevatorSpec, Site
 
 log = logging.getLogger(__name__)
@@ -70,6 +68,9 @@ class _Driving:
 
     engine: Engine
     robot_api: ZenohApi | None
+    # what takes the engine's events out (the MQTT bridge): stopped last, so that the cars
+    # stop at once even when Mosquitto is out of reach (its "offline" may wait 2 s)
+    followers: Supervisor = field(default_factory=Supervisor)
 
     async def stop(self, *, flush: bool = True) -> None:
         """Gracefully (`flush`): no new zenoh query, the engine stops and stores what is
@@ -80,6 +81,7 @@ class _Driving:
             await self.engine.stop(flush=flush)
         if self.robot_api is not None:
             await self.robot_api.aclose()
+        await self.followers.aclose()
 
 
 def create_app(
@@ -133,14 +135,16 @@ def create_app(
             if settings.mqtt_bridge.url is not None:  # the arbiter's, with replicas
                 readers = app.state.readers
 
-                async def bridge_state() -> tuple[list[CarSnapshot], list[Ride]]:
+                async def bridge_state(since: float) -> Present:
                     async with readers() as session:  # stored before their events go out
-                        return engine.cars(), await active_rides(session)
+                        rides = await active_rides(session)
+                        ended = await ended_since(session, to_datetime(since))
+                    return Present(engine.cars(), rides, ended)
 
                 bridge = MqttBridge(
                     settings.mqtt_bridge, site=site.name, bus=bus, state=bridge_state
                 )
-                engine.supervisor.spawn("mqtt-bridge", bridge.run)
+                driving.followers.spawn("mqtt-bridge", bridge.run)
             if driving.robot_api is not None:
                 driving.robot_api.serve()
         except BaseException:
@@ -176,7 +180,7 @@ def create_app(
         app.state.authenticator = authenticator
         app.state.store = live
         app.state.site = site
-        app.state.replica = None
+        app.state.replica = app.state.driving = None
         own_session = zenoh_session is None and settings.zenoh.enabled
         session = open_session(settings.zenoh) if own_session else zenoh_session
         app.state.zenoh_session = session
@@ -192,7 +196,7 @@ def create_app(
                 )
                 app.state.bus = app.state.readers_bus = bus
                 driving = await drive(bus)
-                app.state.engine = driving.engine
+                app.state.engine, app.state.driving = driving.engine, driving
                 driving.engine.supervisor.spawn("token-usage", authenticator.run)
                 _started(freeze_gc)
                 try:
@@ -276,6 +280,7 @@ async def _readiness(app: FastAPI) -> tuple[dict[str, object], int]:
 
     replica: Replica | None = app.state.replica
     engine: Engine | None = app.state.engine
+    driving: _Driving | None = app.state.driving
     probes = {"database": database, "live_store": app.state.store.ping}
     if replica is not None:
         probes["event_stream"] = app.state.stream.ping
@@ -299,6 +304,8 @@ async def _readiness(app: FastAPI) -> tuple[dict[str, object], int]:
         tasks |= engine.supervisor.status()
     elif replica is None:
         checks["engine"] = "not started"
+    if driving is not None:
+        tasks |= driving.followers.status()
     for name, status in tasks.items():
         if status.state is not TaskState.running:
             checks[f"task:{name}"] = f"{status.state}: {status.last_error or 'ended'}"
