@@ -164,6 +164,7 @@ def create_app(
             pool_size=database.pool_size,
             max_overflow=database.max_overflow,
             pool_timeout_s=database.pool_timeout_s,
+            pre_ping=database.pre_ping,
         )
         sessionmaker = create_sessionmaker(db)
         read_db = create_read_engine(database.url, echo=database.echo)

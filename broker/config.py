@@ -47,6 +47,12 @@ class DatabaseSettings(_Group):
     max_overflow: int = Field(
         default=10, ge=0, le=200, description="PostgreSQL connections beyond pool_size"
     )
+    pre_ping: bool = Field(
+        default=False,
+        description="PostgreSQL: test a pooled connection before each transaction (three "
+        "round trips with asyncpg); off, a connection the database dropped fails its one "
+        "use (a 503, or the outbox retries) and the pool discards it and every older one",
+    )
     pool_timeout_s: float = Field(
         default=2.0,
         gt=0,

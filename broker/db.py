@@ -141,6 +141,7 @@ def create_engine(
     pool_size: int = 10,
     max_overflow: int = 10,
     pool_timeout_s: float = 30.0,
+    pre_ping: bool = False,
 ) -> AsyncEngine:
     """An async engine for ``sqlite+aiosqlite:///path`` or ``postgresql+asyncpg://...``.
 
@@ -150,7 +151,10 @@ def create_engine(
     connection serialises the broker's short transactions instead; a request that cannot get
     it within `pool_timeout_s` fails with the pool's `TimeoutError` (answered 503).
     ``sqlite+aiosqlite://`` (in memory) uses one shared connection, so every session sees the
-    same database. PostgreSQL gets a pool of `pool_size` (+ `max_overflow`) connections.
+    same database. PostgreSQL gets a pool of `pool_size` (+ `max_overflow`) connections,
+    tested before each use only with `pre_ping` (with asyncpg a test is a transaction of its
+    own: three round trips, more than the lookups it would guard; without it, a connection the
+    database dropped fails its one use and SQLAlchemy discards it and every older one).
     """
     parsed = make_url(url)
     if parsed.get_backend_name() == "sqlite":
@@ -168,7 +172,7 @@ def create_engine(
     return create_async_engine(
         url,
         echo=echo,
-        pool_pre_ping=True,
+        pool_pre_ping=pre_ping,
         pool_size=pool_size,
         max_overflow=max_overflow,
         pool_timeout=pool_timeout_s,

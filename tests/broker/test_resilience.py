@@ -178,3 +178,56 @@ async def test_leases_follow_the_monotonic_clock_not_wall_time_steps(empty_datab
 
             gone = await wait_for(expired, within_s=5)
             assert "lease expired" in gone["history"][-1]["cause"]
+
+
+async def test_connections_the_database_dropped_cost_one_answer_then_the_broker_goes_on(
+    pg_url,
+) -> None:
+    """Pooled connections are not tested before use (`BROKER_DATABASE__PRE_PING` off): when
+    PostgreSQL drops them all (a restart, a failover), the requests that meet one are
+    answered 503 with Retry-After or retried by the outbox, never a 500, nothing is lost, and
+    the next ones work on new connections."""
+    import asyncpg
+
+    async with emulated_site(SITE) as (_, site), running_broker(pg_url, site) as broker:
+        admin = await make_token(pg_url)
+        async with broker.client(admin) as client:
+            for robot in ("amr-1", "amr-2", "amr-3"):
+                assert (await client.post("/api/v1/robots", json={"id": robot})).status_code == 201
+            body = {"client_request_id": "a", "origin": "0", "destination": "2"}
+            first = await client.post("/api/v1/rides", json={**body, "robot_id": "amr-1"})
+            assert first.status_code == 201
+            database = pg_url.rsplit("/", 1)[1]
+            killer = await asyncpg.connect("postgresql://postgres@127.0.0.1:5432/postgres")
+            try:
+                dropped = await killer.fetchval(
+                    "SELECT count(pg_terminate_backend(pid)) FROM pg_stat_activity "
+                    "WHERE datname = $1 AND pid <> pg_backend_pid()",
+                    database,
+                )
+            finally:
+                await killer.close()
+            assert dropped >= 1
+            statuses = []
+            for robot in ("amr-2", "amr-3"):  # a write, through the outbox
+                body = {
+                    "client_request_id": "b",
+                    "origin": "0",
+                    "destination": "2",
+                    "robot_id": robot,
+                }
+                for _ in range(5):
+                    answer = await client.post("/api/v1/rides", json=body)
+                    statuses.append(answer.status_code)
+                    if answer.status_code != 503:
+                        break
+                    assert answer.headers["Retry-After"] == "1"
+                    await asyncio.sleep(0.2)
+                assert answer.status_code == 201, answer.text
+            assert all(s in (201, 503) for s in statuses), statuses
+            assert statuses.count(503) <= 1, statuses  # the pool dropped every old connection
+            reads = [(await client.get(f"/api/v1/rides/{first.json()['id']}")).status_code
+                     for _ in range(3)]  # fmt: skip
+            assert reads[-1] == 200 and set(reads) <= {200, 503}, reads
+            rides = (await client.get("/api/v1/rides", params={"limit": 10})).json()
+            assert sorted(r["robot_id"] for r in rides) == ["amr-1", "amr-2", "amr-3"]
