@@ -167,7 +167,14 @@ def create_app(
             pre_ping=database.pre_ping,
         )
         sessionmaker = create_sessionmaker(db)
-        read_db = create_read_engine(database.url, echo=database.echo)
+        read_db = create_read_engine(
+            database.url,
+            echo=database.echo,
+            pre_ping=database.pre_ping,
+            pool_size=database.pool_size,
+            max_overflow=database.max_overflow,
+            pool_timeout_s=database.pool_timeout_s,
+        )
         readers = create_sessionmaker(read_db) if read_db is not None else sessionmaker
         live = store or (
             RedisStore(settings.live.redis_url, prefix=settings.live.redis_prefix)

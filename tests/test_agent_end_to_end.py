@@ -13,6 +13,7 @@ restarted mid-ride is survived by the agent.
 from __future__ import annotations
 
 import asyncio
+import json
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 from pathlib import Path
@@ -230,7 +231,9 @@ async def test_a_car_that_never_comes_is_given_up_after_its_bound(
         outcomes = [o for leg in fleet.robots[0].runner.results for o in leg.rides]
         rides = [await engine.ride(o.ride_id) for o in outcomes]
         bus = w.broker.app.state.bus
-        to_operators = [e.data.message for e in bus.since(first) if e.kind == "alert"]
+        # the history keeps each event as the API shows it
+        alerts = [e.data.json for e in bus.since(first) if e.kind == "alert"]
+        to_operators = [json.loads(view)["message"] for view in alerts]
     assert report.completed == 0 and report.missions_done == 0 and report.stuck == 0
     assert len(outcomes) == 3, "asked three times, each given up"
     assert all(o.reason == "no car in 30 s" for o in outcomes), outcomes
