@@ -79,4 +79,4 @@ class RideTable(dict[str, Ride]):
     def _refuse(self, *_: Any, **__: Any) -> NoReturn:
         raise TypeError("a RideTable changes only by item assignment, del and pop")
 
-    update = setdefault = popitem = clear = __ior__ = _refuse  # type: ignore[assignment]
+    update = setdefault = popitem = clear = __ior__ = _refuse
