@@ -34,7 +34,7 @@ from broker.auth.router import router as me_router
 from broker.bridges.mqtt import MqttBridge, Present
 from broker.building.router import router as site_router
 from broker.config import Settings, adapter_options, replica_problem
-from broker.db import create_engine, create_read_engine, create_sessionmaker
+from broker.db import PoolOptions, create_engine, create_read_engine, create_sessionmaker
 from broker.elevators.router import router as elevators_router
 from broker.engine import Engine
 from broker.events import EventBus
@@ -158,23 +158,16 @@ def create_app(
         problem = replica_problem(settings)
         if problem is not None:
             raise RuntimeError(problem)
-        db = create_engine(
-            database.url,
+        pools = PoolOptions(
             echo=database.echo,
             pool_size=database.pool_size,
             max_overflow=database.max_overflow,
             pool_timeout_s=database.pool_timeout_s,
             pre_ping=database.pre_ping,
         )
+        db = create_engine(database.url, **pools)
         sessionmaker = create_sessionmaker(db)
-        read_db = create_read_engine(
-            database.url,
-            echo=database.echo,
-            pre_ping=database.pre_ping,
-            pool_size=database.pool_size,
-            max_overflow=database.max_overflow,
-            pool_timeout_s=database.pool_timeout_s,
-        )
+        read_db = create_read_engine(database.url, **pools)
         readers = create_sessionmaker(read_db) if read_db is not None else sessionmaker
         live = store or (
             RedisStore(settings.live.redis_url, prefix=settings.live.redis_prefix)

@@ -12,7 +12,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from datetime import UTC, datetime
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import Any, TypedDict, TypeVar
 
 from alembic import command
 from alembic.config import Config
@@ -33,6 +33,7 @@ from sqlalchemy.types import TypeDecorator
 __all__ = [
     "NAMING_CONVENTION",
     "Base",
+    "PoolOptions",
     "UTCDateTime",
     "alembic_config",
     "create_engine",
@@ -132,6 +133,16 @@ def _configure_sqlite(engine: AsyncEngine) -> None:
     @event.listens_for(engine.sync_engine, "begin")
     def _on_begin(connection: Connection) -> None:
         connection.exec_driver_sql("BEGIN")
+
+
+class PoolOptions(TypedDict, total=False):
+    """What `create_engine` and `create_read_engine` take beside the URL, from the settings."""
+
+    echo: bool
+    pool_size: int
+    max_overflow: int
+    pool_timeout_s: float
+    pre_ping: bool
 
 
 def create_engine(
