@@ -6,6 +6,7 @@ truth that `serve --emulate` publishes on the broker's session."""
 from __future__ import annotations
 
 import asyncio
+import json
 import os
 import signal
 import sys
@@ -212,8 +213,8 @@ async def test_an_alert_reaches_the_operators_and_the_audit_log(broker) -> None:
     finally:
         await link.aclose()
         await other.aclose()
-    alerts = [e.data for e in bus.since(first) if e.kind == "alert"]
-    assert [(a.robot_id, a.message, a.ride_id) for a in alerts] == [
+    alerts = [json.loads(e.data.json) for e in bus.since(first) if e.kind == "alert"]  # as shown
+    assert [(a["robot_id"], a["message"], a["ride_id"]) for a in alerts] == [
         ("amr-7", "no exit after 600 s in the car", "r-42")
     ]
     db = create_engine(broker.database_url)
