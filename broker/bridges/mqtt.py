@@ -35,10 +35,9 @@ import aiomqtt
 
 from broker.config import MqttBridgeSettings
 from broker.core.ride import Ride
-from broker.elevators.schemas import ElevatorOut
 from broker.events import BusClosed, Event, EventBus, Subscription
-from broker.rides.schemas import RideOut
 from broker.snapshots import CarSnapshot
+from broker.stream import render, view_json
 from fleet_tasks import cancel_and_wait
 
 __all__ = ["MqttBridge", "Present"]
@@ -124,9 +123,9 @@ class MqttBridge:
         retain_s = self._settings.terminal_retain_s
         present = await self._state(time.time() - retain_s - LATE_S)
         for car in present.cars:
-            await self._car(client, car)
+            await self._car(client, car, render("elevator", car))
         for ride in present.rides:
-            await self._ride(client, ride)
+            await self._ride(client, ride, render("ride", ride))
         for ride_id, ended_at in present.ended:
             self._clear_later(ride_id, time.monotonic() + ended_at + retain_s - time.time())
         while True:
@@ -148,16 +147,14 @@ class MqttBridge:
 
     async def _event(self, client: aiomqtt.Client, event: Event) -> None:
         if event.kind == "ride":
-            await self._ride(client, event.data)
+            await self._ride(client, event.data, view_json(event))
         elif event.kind == "elevator":
-            await self._car(client, event.data)
+            await self._car(client, event.data, view_json(event))
 
-    async def _car(self, client: aiomqtt.Client, car: CarSnapshot) -> None:
-        payload = ElevatorOut.of(car).model_dump_json()
+    async def _car(self, client: aiomqtt.Client, car: CarSnapshot, payload: str) -> None:
         await client.publish(self.elevator_topic(car.id), payload, qos=QOS, retain=True)
 
-    async def _ride(self, client: aiomqtt.Client, ride: Ride) -> None:
-        payload = RideOut.of(ride).model_dump_json()
+    async def _ride(self, client: aiomqtt.Client, ride: Ride, payload: str) -> None:
         await client.publish(self.ride_topic(ride.id), payload, qos=QOS, retain=True)
         if ride.terminal:
             self._clear_later(ride.id, time.monotonic() + self._settings.terminal_retain_s)
