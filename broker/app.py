@@ -11,7 +11,7 @@ import asyncio
 import gc
 import logging
 import socket
-from collections.abc import AsyncIterator, Awaitable, Callable
+from collections.abc import AsyncIterator, Callable
 from contextlib import asynccontextmanager
 from dataclasses import dataclass, field
 
@@ -21,7 +21,6 @@ from fastapi import APIRouter, FastAPI
 from fastapi.responses import FileResponse, JSONResponse
 from fastapi.staticfiles import StaticFiles
 from sqlalchemy import text
-from sqlalchemy.ext.asyncio import AsyncSession
 from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.responses import Response
 from starlette.types import Scope
@@ -39,6 +38,7 @@ from broker.elevators.router import router as elevators_router
 from broker.engine import Engine
 from broker.events import EventBus
 from broker.live import LiveStore, MemoryStore, RedisStore
+from broker.outbox import Fence
 from broker.replicas.forward import Forward
 from broker.replicas.process import replica_process
 from broker.replicas.replica import Replica
@@ -59,7 +59,6 @@ from site_model import ElevatorSpec, Site
 log = logging.getLogger(__name__)
 
 AdapterFactory = Callable[[ElevatorSpec], ElevatorAdapter]
-Fence = Callable[[AsyncSession], Awaitable[None]]
 
 
 @dataclass

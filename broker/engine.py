@@ -22,7 +22,7 @@ from __future__ import annotations
 import asyncio
 import logging
 import uuid
-from collections.abc import Awaitable, Callable, Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from datetime import timedelta
 from functools import partial
 from typing import TypeVar
@@ -52,7 +52,7 @@ from broker.db import utcnow
 from broker.elevators.service import load_modes
 from broker.events import EventBus
 from broker.live import LiveStore
-from broker.outbox import NotStored, Outbox
+from broker.outbox import Fence, NotStored, Outbox
 from broker.rides import service as rides
 from broker.robots.models import RobotRow
 from broker.snapshots import CarSnapshot, car_snapshot
@@ -80,7 +80,7 @@ class Engine:
         store: LiveStore,
         adapters: Mapping[str, ElevatorAdapter],
         clock: Clock,
-        fence: Callable[[AsyncSession], Awaitable[None]] | None = None,  # `Outbox`'s
+        fence: Fence | None = None,  # `Outbox`'s
     ) -> None:
         self.site = site
         self.settings = settings

@@ -19,16 +19,17 @@ from __future__ import annotations
 
 import asyncio
 import logging
-from collections.abc import Awaitable, Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
+from typing import Protocol
 
 from sqlalchemy import exc as sa
-from sqlalchemy.ext.asyncio import AsyncSession, async_sessionmaker
+from sqlalchemy.ext.asyncio import AsyncEngine, AsyncSession, async_sessionmaker
 
 from broker.core.ride import Ride
 from broker.rides import service as rides
 
-__all__ = ["Fenced", "NotStored", "Outbox", "is_transient"]
+__all__ = ["Fence", "Fenced", "NotStored", "Outbox", "is_transient"]
 
 log = logging.getLogger(__name__)
 
@@ -40,6 +41,21 @@ class NotStored(Exception):
     def __init__(self, message: str, *, transient: bool) -> None:
         super().__init__(message)
         self.transient = transient
+
+
+class Fence(Protocol):
+    """A replica's check that its term as arbiter holds (`broker.replicas.lease`): `sql`
+    yields a row while it does (with `params`), locking what a successor must wait for;
+    awaited on a session, it raises `Fenced` with `over` when the term is over."""
+
+    @property
+    def sql(self) -> str: ...
+    @property
+    def params(self) -> Mapping[str, object]: ...
+    @property
+    def over(self) -> str: ...
+
+    async def __call__(self, session: AsyncSession) -> None: ...
 
 
 class Fenced(Exception):
@@ -80,11 +96,18 @@ class Outbox:
         sessionmaker: async_sessionmaker[AsyncSession],
         *,
         on_stored: Callable[[Ride], object],
-        fence: Callable[[AsyncSession], Awaitable[None]] | None = None,
+        fence: Fence | None = None,
         backoff_initial_s: float = 0.05,
         backoff_max_s: float = 2.0,
     ) -> None:
         self._sessionmaker = sessionmaker
+        # PostgreSQL: each batch as one statement in autocommit (`rides.save_rides_at_once`)
+        bind = getattr(sessionmaker, "kw", {}).get("bind")
+        self._at_once = (
+            bind.execution_options(isolation_level="AUTOCOMMIT")
+            if isinstance(bind, AsyncEngine) and bind.dialect.name == "postgresql"
+            else None
+        )
         self._on_stored = on_stored
         self._fence = fence  # checked in each transaction before it commits (replicas)
         self._initial, self._max = backoff_initial_s, backoff_max_s
@@ -189,11 +212,25 @@ class Outbox:
         return refused
 
     async def _save(self, batch: list[Ride]) -> None:
-        async with self._sessionmaker() as session:
-            await rides.save_rides(session, batch, stored=self._stored)
-            if self._fence is not None:
-                await self._fence(session)
-            await session.commit()
+        fence = self._fence
+        if self._at_once is not None and self._stored is not None:
+            async with self._at_once.connect() as connection:
+                held = await rides.save_rides_at_once(
+                    connection, batch, stored=self._stored,
+                    fence=fence.sql if fence else rides.UNFENCED,
+                    fence_params=fence.params if fence else None,
+                )  # fmt: skip
+            if not held:
+                raise Fenced(fence.over if fence else "unfenced")
+        else:
+            async with self._sessionmaker() as session:
+                await rides.save_rides(session, batch, stored=self._stored)
+                if fence is not None:
+                    await fence(session)
+                await session.commit()
+        self._forget_ended(batch)
+
+    def _forget_ended(self, batch: list[Ride]) -> None:
         if self._stored is not None:
             for ride in batch:
                 if ride.terminal:  # it changes no more

@@ -96,11 +96,12 @@ class _Fence:
     """`await fence(session)` in a writing transaction: raise `Fenced` unless term `epoch`
     still holds the lease; else the row stays share-locked until the transaction ends."""
 
+    sql = _FENCE.text  # for a statement that writes only while it yields a row
+
     def __init__(self, lease: Lease, epoch: int) -> None:
-        self._lease, self._epoch = lease, epoch
+        self.params = {"name": lease.name, "me": lease.me, "epoch": epoch}
+        self.over = f"replica {lease.me}: term {epoch} of {lease.name} is over"
 
     async def __call__(self, session: AsyncSession) -> None:
-        lease = self._lease
-        params = {"name": lease.name, "me": lease.me, "epoch": self._epoch}
-        if (await session.execute(_FENCE, params)).first() is None:
-            raise Fenced(f"replica {lease.me}: term {self._epoch} of {lease.name} is over")
+        if (await session.execute(_FENCE, self.params)).first() is None:
+            raise Fenced(self.over)

@@ -13,11 +13,12 @@ from typing import Protocol
 
 import httpx
 from fastapi import FastAPI
-from sqlalchemy.ext.asyncio import AsyncEngine, AsyncSession
+from sqlalchemy.ext.asyncio import AsyncEngine
 
 from broker.config import Settings
 from broker.engine import Engine
 from broker.events import EventBus, Subscription
+from broker.outbox import Fence
 from broker.replicas.fanout import EventStream
 from broker.replicas.lease import Lease
 from broker.replicas.replica import Replica
@@ -26,7 +27,6 @@ from fleet_tasks import Supervisor, cancel_and_wait
 
 __all__ = ["Driving", "replica_process"]
 
-Fence = Callable[[AsyncSession], Awaitable[None]]
 DRAIN_S = 0.5  # a term that ends gives its last events this long to reach the stream
 
 

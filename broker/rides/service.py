@@ -5,12 +5,14 @@ The dispatcher's clock is Unix time in seconds; rows store aware UTC datetimes.
 
 from __future__ import annotations
 
+import json
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from datetime import UTC, datetime
+from typing import Any
 
-from sqlalchemy import Table, bindparam, func, select, tuple_
-from sqlalchemy.ext.asyncio import AsyncSession
+from sqlalchemy import Table, bindparam, func, select, text, tuple_
+from sqlalchemy.ext.asyncio import AsyncConnection, AsyncSession
 
 from broker.core.ride import TERMINAL, Ride, RideEvent, RideState, Transition
 from broker.rides.models import RideRow, RideTransitionRow
@@ -56,25 +58,10 @@ def row_to_ride(row: RideRow) -> Ride:
     )
 
 
-async def save_rides(
-    session: AsyncSession, rides: Sequence[Ride], *, stored: Mapping[str, int] | None = None
-) -> None:
-    """Insert or update each ride and append the transitions the database does not have yet.
-
-    A fixed number of statements whatever the number of rides (one executemany each for new
-    rides, changed rides and new transitions): the outbox stores a whole batch of a busy fleet
-    at once. `stored` is how many transitions of each ride the database holds (a ride not in it
-    is new); the outbox keeps it. Without it, one query reads it.
-    """
-    if not rides:
-        return
-    if stored is None:
-        counts = await session.execute(
-            select(RideTransitionRow.ride_id, func.count())
-            .where(RideTransitionRow.ride_id.in_([ride.id for ride in rides]))
-            .group_by(RideTransitionRow.ride_id)
-        )
-        stored = {ride_id: count for ride_id, count in counts}
+def _rows(
+    rides: Sequence[Ride], stored: Mapping[str, int]
+) -> tuple[list[dict[str, Any]], list[dict[str, Any]], list[dict[str, Any]]]:
+    """The rows a save writes: new rides, changed rides (keyed `ride`), new transitions."""
     new, changed, transitions = [], [], []
     for ride in rides:
         values = {
@@ -116,6 +103,29 @@ async def save_rides(
             }
             for record in ride.history[stored.get(ride.id, 0) :]
         ]
+    return new, changed, transitions
+
+
+async def save_rides(
+    session: AsyncSession, rides: Sequence[Ride], *, stored: Mapping[str, int] | None = None
+) -> None:
+    """Insert or update each ride and append the transitions the database does not have yet.
+
+    A fixed number of statements whatever the number of rides (one executemany each for new
+    rides, changed rides and new transitions): the outbox stores a whole batch of a busy fleet
+    at once. `stored` is how many transitions of each ride the database holds (a ride not in it
+    is new); the outbox keeps it. Without it, one query reads it.
+    """
+    if not rides:
+        return
+    if stored is None:
+        counts = await session.execute(
+            select(RideTransitionRow.ride_id, func.count())
+            .where(RideTransitionRow.ride_id.in_([ride.id for ride in rides]))
+            .group_by(RideTransitionRow.ride_id)
+        )
+        stored = {ride_id: count for ride_id, count in counts}
+    new, changed, transitions = _rows(rides, stored)
     rides_table: Table = RideRow.__table__  # type: ignore[assignment]
     transitions_table: Table = RideTransitionRow.__table__  # type: ignore[assignment]
     if new:
@@ -129,6 +139,62 @@ async def save_rides(
         )
     if transitions:
         await session.execute(transitions_table.insert(), transitions)
+
+
+_RIDE_VALUES = "state, elevator_id, target, robot_at_hall, failure_reason, updated_at"
+_NEW_RIDE = f"id, robot_id, client_request_id, origin, destination, footprint_m2, priority, \
+created_at, version, {_RIDE_VALUES}"
+_TRANSITION = "ride_id, seq, from_state, to_state, event, cause, actor, at, detail"
+_SAVE_AT_ONCE = f"""
+WITH fence AS ({{fence}}),
+new AS (
+  INSERT INTO rides ({_NEW_RIDE})
+  SELECT {_NEW_RIDE} FROM json_populate_recordset(NULL::rides, CAST(:new AS json))
+  WHERE EXISTS (SELECT FROM fence) RETURNING 1),
+changed AS (
+  UPDATE rides AS r SET ({_RIDE_VALUES}, version) = (
+    v.state, v.elevator_id, v.target, v.robot_at_hall, v.failure_reason, v.updated_at,
+    r.version + 1)
+  FROM json_populate_recordset(NULL::rides, CAST(:changed AS json)) AS v
+  WHERE r.id = v.id AND EXISTS (SELECT FROM fence) RETURNING 1),
+moves AS (
+  INSERT INTO ride_transitions ({_TRANSITION})
+  SELECT {_TRANSITION} FROM json_populate_recordset(NULL::ride_transitions, CAST(:moves AS json))
+  WHERE EXISTS (SELECT FROM fence) RETURNING 1)
+SELECT EXISTS (SELECT FROM fence)
+"""
+UNFENCED = "SELECT 1"
+
+
+async def save_rides_at_once(
+    connection: AsyncConnection,
+    rides: Sequence[Ride],
+    *,
+    stored: Mapping[str, int],
+    fence: str = UNFENCED,
+    fence_params: Mapping[str, object] | None = None,
+) -> bool:
+    """`save_rides` on PostgreSQL as one statement (on an autocommit `connection`, one round
+    trip instead of BEGIN, three statements and COMMIT): the rows go as JSON arrays, one CTE
+    each. `fence` is a query that yields a row while the writer may write (locking what it
+    must); nothing is written, and False returned, when it yields none."""
+    new, changed, transitions = _rows(rides, stored)
+    for row in changed:
+        row["id"] = row.pop("ride")
+    params = {
+        "new": json.dumps(new, default=_iso),
+        "changed": json.dumps(changed, default=_iso),
+        "moves": json.dumps(transitions, default=_iso),
+        **(fence_params or {}),
+    }
+    held = await connection.execute(text(_SAVE_AT_ONCE.format(fence=fence)), params)
+    return bool(held.scalar_one())
+
+
+def _iso(value: object) -> str:
+    if isinstance(value, datetime):
+        return value.isoformat()
+    raise TypeError(f"{type(value).__name__} is not JSON serialisable")
 
 
 async def get_ride(session: AsyncSession, ride_id: str) -> Ride | None:

@@ -4,15 +4,18 @@ a database that is down loses nothing, and a receipt is done only once its chang
 from __future__ import annotations
 
 import asyncio
+import dataclasses
 from collections.abc import AsyncIterator
 
 import pytest
+from sqlalchemy import select
 from sqlalchemy.ext.asyncio import AsyncSession, async_sessionmaker
 
 from broker.core.ride import Ride, RideEvent, advance, new_ride
 from broker.db import create_engine, create_sessionmaker, upgrade_database
-from broker.outbox import NotStored, Outbox
+from broker.outbox import Fenced, NotStored, Outbox
 from broker.rides import service as rides
+from broker.rides.models import RideRow
 from broker.robots.models import RobotRow
 
 
@@ -45,6 +48,7 @@ async def _stored(maker: async_sessionmaker[AsyncSession], ride_id: str) -> Ride
 async def test_a_ride_the_database_refuses_does_not_block_the_others(sessions) -> None:
     announced: list[str] = []
     outbox = Outbox(sessions, on_stored=lambda ride: announced.append(ride.id))
+    outbox.remember([])  # as the engine does at start (PostgreSQL then saves in one statement)
     good = outbox.add([_ride("good-1")])
     bad = outbox.add([_ride("ghost-1", robot="ghost")])  # no such robot: a foreign key says no
     await outbox.flush()
@@ -71,6 +75,7 @@ async def test_a_nul_character_in_one_ride_blocks_no_other_on_postgresql(
     if not empty_database_url.startswith("postgresql"):
         pytest.skip("SQLite stores NUL characters")
     outbox = Outbox(sessions, on_stored=lambda ride: None)
+    outbox.remember([])
     first = _ride("r-1")
     outbox.add([first])
     await outbox.flush()
@@ -115,3 +120,57 @@ async def test_while_the_database_is_down_nothing_is_lost_and_nothing_is_acknowl
         writer.cancel()
         await asyncio.gather(writer, return_exceptions=True)
         await down.dispose()
+
+
+def _lifecycle(ride_id: str) -> list[Ride]:
+    """A ride's versions from its request to its end, each a step the outbox is given."""
+    at = 1_700_000_000.0
+    versions = [_ride(ride_id, at=at)]
+    for n, event in enumerate((RideEvent.accept, RideEvent.cancel), start=1):
+        versions.append(
+            advance(versions[-1], event, at=at + n, actor="robot:amr-1", cause=f"step {n}")
+        )
+    return versions
+
+
+async def test_both_ways_of_saving_store_the_same_rides(sessions, empty_database_url) -> None:
+    """The outbox's save (one statement on PostgreSQL, a transaction of three otherwise) and
+    `save_rides` on a session store the same rows, history and version."""
+    outbox = Outbox(sessions, on_stored=lambda ride: None)
+    outbox.remember([])
+    by_outbox, by_session = _lifecycle("o-1"), _lifecycle("s-1")
+    for n, version in enumerate(by_outbox):
+        outbox.add([version, _ride(f"o-new-{n}")])  # a new ride and a changed one together
+        await outbox.flush()
+    for n, version in enumerate(by_session):
+        async with sessions() as session:
+            await rides.save_rides(session, [version, _ride(f"s-new-{n}")])
+            await session.commit()
+    assert not outbox.failed
+    a, b = await _stored(sessions, "o-1"), await _stored(sessions, "s-1")
+    assert a is not None and b is not None
+    assert a.history == by_outbox[-1].history and a.state.value == "cancelled"
+    assert dataclasses.replace(a, id="s-1", client_request_id="req-s-1") == b
+    async with sessions() as session:
+        versions = await session.execute(
+            select(RideRow.id, RideRow.version).where(RideRow.id.in_(["o-1", "s-1"]))
+        )
+        assert dict(versions.all()) == {"o-1": 3, "s-1": 3}
+
+
+@pytest.mark.postgres
+async def test_a_fenced_save_writes_nothing_and_is_kept(sessions, empty_database_url) -> None:
+    if not empty_database_url.startswith("postgresql"):
+        pytest.skip("replicas (and their fence) are PostgreSQL's")
+
+    class Over:
+        sql, params, over = "SELECT 1 WHERE false", {}, "term 1 of site is over"
+
+        async def __call__(self, session: AsyncSession) -> None:
+            raise AssertionError("PostgreSQL checks the fence in its one statement")
+
+    outbox = Outbox(sessions, on_stored=lambda ride: None, fence=Over())
+    outbox.remember([])
+    with pytest.raises(Fenced, match="term 1 of site is over"):
+        await outbox._save([_ride("f-1")])
+    assert await _stored(sessions, "f-1") is None
