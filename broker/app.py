@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 
 import uvicorn
 import zenoh
-from fastapi import APIRouter, FastAPI
+from fastapi import FastAPI
 from fastapi.responses import FileResponse, JSONResponse
 from fastapi.staticfiles import StaticFiles
 from sqlalchemy import text
@@ -225,21 +225,14 @@ def create_app(
             client=lambda: app.state.forwarder,
         )
     errors.install(app)
-    api = APIRouter(prefix="/api/v1")
-    for router in (
-        elevators_router,
-        rides_router,
-        robots_router,
-        events_router,
-        audit_router,
-        me_router,
-        site_router,
-        stats_router,
-    ):
-        api.include_router(router)
+    # each router straight onto the app: FastAPI matches a request level by level, so a
+    # router of routers would cost every request a second pass
+    routers = [rides_router, elevators_router, robots_router, events_router, audit_router]
+    routers += [me_router, site_router, stats_router]
     if settings.replica.enabled:
-        api.include_router(replica_router)
-    app.include_router(api)
+        routers.append(replica_router)
+    for router in routers:
+        app.include_router(router, prefix="/api/v1")
     # the operators' dashboard (docs/dashboard.md): the page at `/`, its files under /assets
     app.mount("/assets", _Assets(directory=web.ROOT), name="assets")
 

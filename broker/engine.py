@@ -64,6 +64,7 @@ from site_model import Site
 log = logging.getLogger(__name__)
 
 T = TypeVar("T")
+_IN_CAR = tuple(s for s in RideState if s.robot_in_car)
 BEAT_EVERY = timedelta(seconds=30)  # a robot's last heartbeat in the database
 Input = Callable[[float], tuple[T, list[Effect]]]
 
@@ -284,7 +285,7 @@ class Engine:
     def robot(self, robot_id: str) -> tuple[float | None, Ride | None]:
         """When the robot's lease expires (Unix time, None without one) and its live ride."""
         lease = self.dispatcher.leases.get(robot_id)
-        ride = next((r for r in self.dispatcher.rides.values() if r.robot_id == robot_id), None)
+        ride = next(iter(self.dispatcher.rides.of_robot(robot_id)), None)
         return (
             None if lease is None else self.clock.to_wall(lease),
             None if ride is None else self._to_wall(ride),
@@ -340,21 +341,21 @@ class Engine:
         return changed
 
     def _snapshot(self, car_id: str) -> CarSnapshot:
-        car, live = self.dispatcher.cars[car_id], self.dispatcher.rides.values()
-        riders = [r.id for r in live if r.elevator_id == car_id and r.state.robot_in_car]
+        car, aboard = self.dispatcher.cars[car_id], self.dispatcher.rides.in_states(*_IN_CAR)
+        riders = [r.id for r in aboard if r.elevator_id == car_id]
         return car_snapshot(
             car, adapter=self._adapter_types[car_id], riders=riders, to_wall=self.clock.to_wall
         )
 
     def _latest(self, ride_id: str, changed: list[Ride]) -> Ride:
         """The ride as it stands after a step: live, or its last change (it just ended)."""
-        live = self.dispatcher.rides.get(ride_id)
-        if live is not None:
-            return self._to_wall(live)
         last = next((r for r in reversed(changed) if r.id == ride_id), None)
-        if last is None:
+        if last is not None:  # its last change is how it stands (in wall time already)
+            return last
+        live = self.dispatcher.rides.get(ride_id)
+        if live is None:
             raise UnknownRide(ride_id)
-        return last
+        return self._to_wall(live)
 
     async def _ended(self, ride_id: str, *, action: str, resend: bool = False) -> Ride | None:
         """None for a live ride. An ended one answers 409 with its state, or is returned when
