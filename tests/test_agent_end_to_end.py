@@ -138,7 +138,10 @@ async def test_people_stop_the_car_on_the_way_and_the_robot_leaves_on_its_floor(
         fleet, run, body = await riding(w, "0", "3")
         w.car.press_hall_call("2", Direction.UP)  # somebody waiting on 2, going up
         report = await run
-    assert (report.rides, report.completed, report.arrived, report.wrong_floor) == (1, 1, 1, 0)
+    outcomes = [o for leg in fleet.robots[0].runner.results for o in leg.rides]
+    assert (report.rides, report.completed, report.arrived, report.wrong_floor) == (
+        1, 1, 1, 0
+    ), outcomes  # fmt: skip
     assert report.stays >= 1, "the car stopped at 2 with the robot told to stay in"
     assert [(e.floor, e.believed) for e in body.exits] == [("3", "3")]
     assert report.stuck == 0 and fleet.robots[0].agent.alerts == []
