@@ -116,8 +116,9 @@ class SimFleet:
         self._truth_task: asyncio.Task[None] | None = None
 
     async def start(self) -> None:
-        """Build the maps (once), open every robot's link, start bodies and agents."""
-        await asyncio.to_thread(self.building.maps.prepare)
+        """Build the maps and compile the kernels (once: `SimBuilding.warm_up`), open every
+        robot's link, start bodies and agents."""
+        await asyncio.to_thread(self.building.warm_up)
         for setup in self.setups:
             link = await BrokerLink.open(
                 self.site.name, setup.token, connect=self.connect, robot_id=setup.robot_id,

@@ -76,6 +76,22 @@ class SimBuilding:
         wp = self.site.floor(floor).waypoints[waypoint]
         return np.array([wp.x, wp.y, wp.theta])
 
+    def warm_up(self) -> None:
+        """Build every floor's map and grid and run each compiled kernel once (a scan
+        localised, a path planned), as a robot does before it starts: numba compiles a kernel
+        at its first call when its cache does not match (a new checkout, a new numba), and
+        that first call can take seconds, which would stall every robot, car and timer of
+        the process mid-ride."""
+        self.maps.prepare()
+        floor = next((f for f in self.site.floors if f.waypoints), None)
+        if floor is None:  # no waypoint anywhere: no robot will scan or plan
+            return
+        names = list(floor.waypoints)
+        start, goal = self.pose(floor.name, names[0]), self.pose(floor.name, names[-1])
+        senses = Senses(self.maps, floor=floor.name, pose=start, seed=0)
+        senses.step(true_pose=start, floor=floor.name, odometry=np.zeros(3))
+        plan_path(self.grid(floor.name), start, goal)
+
 
 @dataclass(frozen=True)
 class Exit:

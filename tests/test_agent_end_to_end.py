@@ -46,9 +46,9 @@ BOUNDS = Bounds(car_wait_s=240, ride_s=300)
 
 @pytest.fixture(scope="module")
 def building(tmp_path_factory: pytest.TempPathFactory) -> SimBuilding:
-    """The floor maps and grids, built once for the module."""
+    """The floor maps and grids, built once for the module, and the kernels compiled."""
     built = SimBuilding(SITE, cache_dir=str(tmp_path_factory.mktemp("maps")))
-    built.maps.prepare()
+    built.warm_up()
     return built
 
 
