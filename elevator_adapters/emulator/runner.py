@@ -169,8 +169,7 @@ class Emulator:
             dt, last = (now - last) * self.speedup, now
             for emulated in self.cars.values():
                 emulated.sim.advance(dt)
-                emulated.device.tick()  # hangs up on idle clients itself
-                emulated.device.emit_event()
+                emulated.device.tick()  # hangs up on idle clients, sends EVENT on a change
                 emulated.truth.update(emulated.car, now)
 
     async def aclose(self) -> None:
