@@ -228,9 +228,10 @@ class Outbox:
                 if fence is not None:
                     await fence(session)
                 await session.commit()
-        self._forget_ended(batch)
+        self._note_stored(batch)
 
-    def _forget_ended(self, batch: list[Ride]) -> None:
+    def _note_stored(self, batch: list[Ride]) -> None:
+        """How many transitions the database now holds per live ride (ended ones are dropped)."""
         if self._stored is not None:
             for ride in batch:
                 if ride.terminal:  # it changes no more
