@@ -159,7 +159,9 @@ async def test_both_ways_of_saving_store_the_same_rides(sessions, empty_database
 
 
 @pytest.mark.postgres
-async def test_a_fenced_save_writes_nothing_and_is_kept(sessions, empty_database_url) -> None:
+async def test_a_fenced_save_writes_nothing_and_is_retried_unacknowledged(
+    sessions, empty_database_url
+) -> None:
     if not empty_database_url.startswith("postgresql"):
         pytest.skip("replicas (and their fence) are PostgreSQL's")
 
@@ -169,8 +171,19 @@ async def test_a_fenced_save_writes_nothing_and_is_kept(sessions, empty_database
         async def __call__(self, session: AsyncSession) -> None:
             raise AssertionError("PostgreSQL checks the fence in its one statement")
 
-    outbox = Outbox(sessions, on_stored=lambda ride: None, fence=Over())
+    outbox = Outbox(
+        sessions, on_stored=lambda ride: None, fence=Over(), backoff_initial_s=0.01,
+        backoff_max_s=0.05,
+    )  # fmt: skip
     outbox.remember([])
-    with pytest.raises(Fenced, match="term 1 of site is over"):
-        await outbox._save([_ride("f-1")])
+    receipt = outbox.add([_ride("f-1")])
+    writer = asyncio.create_task(outbox.run())
+    try:
+        await asyncio.sleep(0.2)
+        assert not receipt.done()  # never acknowledged
+        assert outbox.last_error is not None and "term 1 of site is over" in outbox.last_error
+        assert outbox.last_error.startswith(Fenced.__name__)
+    finally:
+        writer.cancel()
+        await asyncio.gather(writer, return_exceptions=True)
     assert await _stored(sessions, "f-1") is None
