@@ -14,11 +14,12 @@ Usage in a router::
 from __future__ import annotations
 
 import re
-from collections.abc import AsyncIterator, Awaitable, Callable
-from typing import Annotated
+from collections.abc import AsyncIterator, Callable
+from functools import partial
 
-from fastapi import Depends, Request
-from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
+from fastapi import Request
+from fastapi.openapi.models import HTTPBearer as HTTPBearerModel
+from fastapi.security.base import SecurityBase
 from sqlalchemy.ext.asyncio import AsyncSession, async_sessionmaker
 
 from broker.auth.authenticator import Authenticator
@@ -65,54 +66,60 @@ async def get_session(request: Request) -> AsyncIterator[AsyncSession]:
         yield session
 
 
-# what the OpenAPI document shows (a security scheme on every route that needs a token); the
-# header itself is checked below, strictly
-_bearer = HTTPBearer(auto_error=False, description="a robot's or an operator's token")
 _HEADER = re.compile(r"(?i:bearer) ([!-~]+)")  # the scheme, one space, the token (no spaces)
 
 
-async def get_principal(
-    request: Request,
-    _scheme: Annotated[HTTPAuthorizationCredentials | None, Depends(_bearer)],
-) -> Principal:
-    """The caller named by ``Authorization: Bearer <token>``; `InvalidToken` otherwise.
+class Caller(SecurityBase):
+    """A dependency: the principal named by ``Authorization: Bearer <token>``, admitted by
+    `admit` (which raises `Forbidden`); `InvalidToken` without a valid token.
 
     The header must be exactly the scheme (``Bearer``, any case, as RFC 7235 says), one space
     and the token: anything else is refused, never guessed at. The principal comes from the
     app's `Authenticator` (cached, last use noted without a write per request).
+
+    It is the OpenAPI document's ``HTTPBearer`` security scheme too, so that a route's caller
+    is one node of its dependencies: FastAPI solves every node on every request, and the scheme,
+    the token and the role as three nodes cost a ride request about 35 µs of its CPU.
     """
-    header = request.headers.get("authorization")
-    if header is None:
-        raise InvalidToken("missing Authorization header")
-    match = _HEADER.fullmatch(header)
-    if match is None:
-        raise InvalidToken("Authorization header must be 'Bearer <token>'")
-    authenticator: Authenticator | None = getattr(request.app.state, "authenticator", None)
-    if authenticator is None:
-        raise RuntimeError("app.state.authenticator is not set: the lifespan did not run")
-    return await authenticator.principal(match.group(1))
 
+    def __init__(self, admit: Callable[[Principal], None] | None = None) -> None:
+        self.model = HTTPBearerModel(description="a robot's or an operator's token")
+        self.scheme_name = "HTTPBearer"
+        self._admit = admit
 
-def require_operator(role: OperatorRole) -> Callable[..., Awaitable[Principal]]:
-    """A dependency that admits operators with at least `role` (robots are `Forbidden`)."""
-
-    async def dependency(principal: Annotated[Principal, Depends(get_principal)]) -> Principal:
-        if not principal.allows(role):
-            raise Forbidden(f"role {role!r} or higher needed")
+    async def __call__(self, request: Request) -> Principal:
+        header = request.headers.get("authorization")
+        if header is None:
+            raise InvalidToken("missing Authorization header")
+        match = _HEADER.fullmatch(header)
+        if match is None:
+            raise InvalidToken("Authorization header must be 'Bearer <token>'")
+        authenticator: Authenticator | None = getattr(request.app.state, "authenticator", None)
+        if authenticator is None:
+            raise RuntimeError("app.state.authenticator is not set: the lifespan did not run")
+        principal = await authenticator.principal(match.group(1))
+        if self._admit is not None:
+            self._admit(principal)
         return principal
 
-    return dependency
+
+get_principal = Caller()  # any caller with a valid token
 
 
-def require_robot_or_operator(role: OperatorRole) -> Callable[..., Awaitable[Principal]]:
+def require_operator(role: OperatorRole) -> Caller:
+    """A dependency that admits operators with at least `role` (robots are `Forbidden`)."""
+
+    def admit(principal: Principal) -> None:
+        if not principal.allows(role):
+            raise Forbidden(f"role {role!r} or higher needed")
+
+    return Caller(admit)
+
+
+def require_robot_or_operator(role: OperatorRole) -> Caller:
     """A dependency that admits any robot, and operators with at least `role`.
 
     Whether a robot may touch a given ride or robot id is the route's check
     (`broker.auth.service.authorize_robot`).
     """
-
-    async def dependency(principal: Annotated[Principal, Depends(get_principal)]) -> Principal:
-        admit_robot_or_operator(principal, role)
-        return principal
-
-    return dependency
+    return Caller(partial(admit_robot_or_operator, role=role))
