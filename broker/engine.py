@@ -22,7 +22,7 @@ from __future__ import annotations
 import asyncio
 import logging
 import uuid
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Mapping
 from datetime import timedelta
 from functools import partial
 from typing import TypeVar
@@ -30,7 +30,6 @@ from typing import TypeVar
 from sqlalchemy import Table
 from sqlalchemy.ext.asyncio import AsyncSession, async_sessionmaker
 
-from broker.batching import Gathered
 from broker.bookkeeping import Stamps
 from broker.config import Settings, dispatch_config
 from broker.core.car import Mode
@@ -54,6 +53,7 @@ from broker.events import EventBus
 from broker.live import LiveStore
 from broker.outbox import Fence, NotStored, Outbox
 from broker.rides import service as rides
+from broker.rides.requests import StoredRequests
 from broker.robots.models import RobotRow
 from broker.snapshots import CarSnapshot, car_snapshot
 from broker.workers import LiveMirror, ModelSaver, send_commands
@@ -91,7 +91,7 @@ class Engine:
         )
         self._sessionmaker = sessionmaker
         self._readers = readers or sessionmaker  # lookups that write nothing
-        self._requests = Gathered(self._stored)  # stored ride requests, asked for together
+        self._requests = StoredRequests(self._readers)  # ended rides' requests
         self._bus = bus
         self._store = store
         self._adapters = dict(adapters)
@@ -116,6 +116,7 @@ class Engine:
             modes = await load_modes(session, list(self.dispatcher.cars))
             stored = await rides.active_rides(session)
             active = [self._from_wall(r) for r in stored]
+            await self._requests.fill(session)
             await session.commit()
         self.outbox.remember(stored)
         await self._models.load(list(self.dispatcher.cars))
@@ -173,6 +174,7 @@ class Engine:
                 return ended, False
 
         def request(now: float) -> tuple[tuple[str, bool], list[Effect]]:
+            self._requests.taking((robot_id, client_request_id))  # before its ride can end
             existing = self.dispatcher.live_request(robot_id, client_request_id)
             if existing is not None and at_hall and not existing.robot_at_hall:
                 if (existing.origin, existing.destination) != (origin, destination):
@@ -254,10 +256,6 @@ class Engine:
             return self._to_wall(live)
         async with self._readers() as session:
             return await rides.get_ride(session, ride_id)
-
-    async def _stored(self, keys: Sequence[tuple[str, str]]) -> dict[tuple[str, str], Ride]:
-        async with self._readers() as session:
-            return await rides.find_by_requests(session, keys)
 
     def car(self, elevator_id: str) -> CarSnapshot:
         try:
