@@ -135,8 +135,7 @@ class RobotApi:
                     alert = await raise_alert(self._bus, session, principal, key_id, body)
                 return _json(alert)
             case "heartbeat":
-                async with self._readers() as session:
-                    lease, active = await heartbeat(engine, session, principal, key_id)
+                lease, active = await heartbeat(engine, self._readers, principal, key_id)
                 beat = HeartbeatOut(
                     robot_id=key_id,
                     lease_expires_at=to_datetime(lease),

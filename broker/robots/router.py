@@ -6,12 +6,13 @@ from typing import Annotated
 
 from fastapi import APIRouter, Depends, status
 from sqlalchemy import select
-from sqlalchemy.ext.asyncio import AsyncSession
+from sqlalchemy.ext.asyncio import AsyncSession, async_sessionmaker
 
 from broker.api_types import RobotIdPath
 from broker.audit.service import record
 from broker.auth.dependencies import (
     get_reader,
+    get_readers,
     get_session,
     require_operator,
     require_robot_or_operator,
@@ -104,11 +105,11 @@ async def get_robot(
 @router.post("/{robot_id}/heartbeat", response_model=HeartbeatOut)
 async def heartbeat(
     robot_id: RobotIdPath,
-    session: Session,
+    readers: Annotated[async_sessionmaker[AsyncSession], Depends(get_readers)],
     engine: Broker,
     principal: Annotated[Principal, Depends(require_robot_or_operator("admin"))],
 ) -> HeartbeatOut:
-    lease, active = await robots.heartbeat(engine, session, principal, robot_id)
+    lease, active = await robots.heartbeat(engine, readers, principal, robot_id)
     return HeartbeatOut(
         robot_id=robot_id,
         lease_expires_at=to_datetime(lease),

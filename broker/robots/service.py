@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
-from sqlalchemy.ext.asyncio import AsyncSession
+from sqlalchemy.ext.asyncio import AsyncSession, async_sessionmaker
 
 from broker.audit.service import record
 from broker.auth.service import Principal, authorize_robot
@@ -28,16 +28,20 @@ async def registered_robot(session: AsyncSession, robot_id: str) -> RobotRow:
 
 
 async def heartbeat(
-    engine: Engine, session: AsyncSession, principal: Principal, robot_id: str
+    engine: Engine,
+    readers: async_sessionmaker[AsyncSession],
+    principal: Principal,
+    robot_id: str,
 ) -> tuple[float, Ride | None]:
     """Renew the robot's lease: when it now expires (Unix time) and the robot's live ride.
-    A robot beats for itself (no database round trip: its token names a registered robot), an
-    admin for any registered robot (`session` reads it, and is closed before the engine runs).
-    The engine notes the time for the robot's ``last_heartbeat_at`` (`Engine.heartbeats`)."""
+    A robot beats for itself (no session, no database round trip: its token names a
+    registered robot), an admin for any registered robot (a session of `readers` reads it, and
+    is closed before the engine runs). The engine notes the time for the robot's
+    ``last_heartbeat_at`` (`Engine.heartbeats`)."""
     authorize_robot(principal, robot_id=robot_id, operator_role="admin")
     if principal.kind != "robot":
-        await registered_robot(session, robot_id)
-        await session.close()  # no connection is held while the engine works
+        async with readers() as session:
+            await registered_robot(session, robot_id)
     lease = await engine.heartbeat(robot_id=robot_id)
     _, active = engine.robot(robot_id)
     return lease, active
