@@ -322,15 +322,17 @@ class Engine:
     async def _durable_step(self, fn: Input[T]) -> tuple[T, list[Ride]]:
         """`_step`, answered once its ride changes are stored."""
         value, changed, receipt = await self._step(fn)
-        try:
-            async with asyncio.timeout(self.settings.database.ack_timeout_s):
-                await asyncio.shield(receipt)
-        except TimeoutError:
-            raise NotStored(
-                "the database did not store the change in time; it is kept and will be "
-                "stored when the database answers",
-                transient=True,
-            ) from None
+        if not receipt.done():  # (a heartbeat changes no ride: no timer to set)
+            try:
+                async with asyncio.timeout(self.settings.database.ack_timeout_s):
+                    await asyncio.shield(receipt)
+            except TimeoutError:
+                raise NotStored(
+                    "the database did not store the change in time; it is kept and will be "
+                    "stored when the database answers",
+                    transient=True,
+                ) from None
+        receipt.result()  # `NotStored` if the database refused a change
         return value, changed
 
     async def _durable(self, fn: Callable[[float], list[Effect]]) -> list[Ride]:
