@@ -299,7 +299,6 @@ class Dispatcher:
                 # like Open-RMF's re-published requests: a press lost, or made while the door
                 # was closing on the awaited floor, is made again
                 stops.press(t, car, car.plan[0].floor)
-        # only these rides can time out: the rest of a large fleet's rides cost the tick nothing
         for ride in self.rides.in_states(RideState.queued, RideState.car_called):
             waited = now - ride.requested_at
             if ride.state is RideState.queued and waited > self.config.queue_timeout_s:
@@ -372,10 +371,8 @@ class Dispatcher:
 
     def waiting(self, *, now: float) -> list[Ride]:
         """Rides without a car, in the order they will be considered."""
-        return sorted(
-            self.rides.in_states(RideState.queued),
-            key=lambda r: assignment.rank(self.config, r, now),
-        )
+        queued = self.rides.in_states(RideState.queued)
+        return sorted(queued, key=lambda r: assignment.rank(self.config, r, now))
 
     # ------------------------------------------------------------------ helpers
 

@@ -56,7 +56,9 @@ async def test_a_new_request_reads_nothing_and_a_resent_ended_one_gets_its_ride(
             async with broker.client(token) as robot:
                 ride = (await robot.post("/api/v1/rides", json=body)).json()
                 assert requests.reads == 0  # a new pair: the table was not read
-                cancel = await robot.post(f"/api/v1/rides/{ride['id']}/cancel", json={"reason": "aborted"})
+                cancel = await robot.post(
+                    f"/api/v1/rides/{ride['id']}/cancel", json={"reason": "aborted"}
+                )
                 assert cancel.json()["state"] == "cancelled"
                 again = await robot.post("/api/v1/rides", json=body)
                 assert again.status_code == 200, again.text
