@@ -44,23 +44,28 @@ class PairFilter:
             raise ValueError("capacity must be at least 1")
         self._capacity, self._bits = capacity, capacity * self.BITS_PER_PAIR
         self._segments: list[bytearray] = []
-        self._count = 0  # pairs added (a pair added twice counts twice: only the size errs)
+        self._count = 0  # pairs added that it did not hold already
 
     def __len__(self) -> int:
         return self._count
 
     def add(self, pair: Pair) -> None:
+        """Hold `pair`; one it holds already (a re-sent request) changes nothing, so re-sends
+        do not fill the segments."""
+        found = self._indexes(pair)
+        if self._holds(found):
+            return
         if self._count == len(self._segments) * self._capacity:
             self._segments.append(bytearray(-(-self._bits // 8)))
         segment = self._segments[-1]
-        for i in self._indexes(pair):
+        for i in found:
             segment[i >> 3] |= 1 << (i & 7)
         self._count += 1
 
     def __contains__(self, pair: object) -> bool:
-        if not (isinstance(pair, tuple) and len(pair) == 2):
-            return False
-        found = self._indexes(pair)
+        return isinstance(pair, tuple) and len(pair) == 2 and self._holds(self._indexes(pair))
+
+    def _holds(self, found: list[int]) -> bool:
         return any(all(s[i >> 3] >> (i & 7) & 1 for i in found) for s in self._segments)
 
     def _indexes(self, pair: tuple[object, object]) -> list[int]:
@@ -78,7 +83,7 @@ class StoredRequests:
         self._lookups: Gathered[Pair, Ride] = Gathered(self._fetch)
         self._may_be_stored = PairFilter()
         self.filled = False  # until `fill` has read the table, every pair is read
-        self.reads = 0  # pairs read from the database (for the tests and the benchmarks)
+        self.reads = 0  # pairs read from the database (the tests check it)
 
     async def fill(self, session: AsyncSession) -> None:
         """Read every pair the rides table holds (`session` in a transaction: the rows come

@@ -40,6 +40,7 @@ router = APIRouter(prefix="/robots", tags=["robots"], responses=ERROR_RESPONSES)
 
 Session = Annotated[AsyncSession, Depends(get_session)]
 Reader = Annotated[AsyncSession, Depends(get_reader)]
+Readers = Annotated[async_sessionmaker[AsyncSession], Depends(get_readers)]  # read on demand
 Broker = Annotated[Engine, Depends(get_engine)]
 
 
@@ -105,7 +106,7 @@ async def get_robot(
 @router.post("/{robot_id}/heartbeat", response_model=HeartbeatOut)
 async def heartbeat(
     robot_id: RobotIdPath,
-    readers: Annotated[async_sessionmaker[AsyncSession], Depends(get_readers)],
+    readers: Readers,
     engine: Broker,
     principal: Annotated[Principal, Depends(require_robot_or_operator("admin"))],
 ) -> HeartbeatOut:

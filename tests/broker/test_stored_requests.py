@@ -36,9 +36,10 @@ def test_the_filter_grows_past_its_capacity_without_forgetting() -> None:
     rng = random.Random(8)
     seen = PairFilter(capacity=1_000)
     added = _pairs(rng, 5_500)  # six segments
-    for pair in added:
+    for pair in added + added:  # each re-sent once: the second changes nothing
         seen.add(pair)
-    assert len(seen) == 5_500
+    # a pair it claimed already (a false positive) is not added either
+    assert 5_300 <= len(seen) <= 5_500
     assert all(pair in seen for pair in added)
     others = _pairs(rng, 5_000)
     assert sum(pair in seen for pair in others) / len(others) < 0.06  # about 6 x 0.8 %
