@@ -18,8 +18,8 @@ from alembic import command
 from alembic.config import Config
 from alembic.runtime.migration import MigrationContext
 from alembic.script import ScriptDirectory
-from sqlalchemy import JSON, Connection, DateTime, Dialect, MetaData, event
-from sqlalchemy.engine import make_url
+from sqlalchemy import JSON, Connection, DateTime, Dialect, Engine, MetaData, event
+from sqlalchemy.engine import URL, make_url
 from sqlalchemy.ext.asyncio import (
     AsyncEngine,
     AsyncSession,
@@ -36,6 +36,7 @@ __all__ = [
     "PoolOptions",
     "UTCDateTime",
     "alembic_config",
+    "configure_sqlite",
     "create_engine",
     "create_read_engine",
     "create_sessionmaker",
@@ -43,6 +44,7 @@ __all__ = [
     "downgrade_database",
     "head_revision",
     "migrating_on",
+    "on_disk",
     "upgrade_database",
     "utcnow",
 ]
@@ -111,15 +113,19 @@ class Base(DeclarativeBase):
 # --- engines and sessions -------------------------------------------------------------------
 
 
-def _configure_sqlite(engine: AsyncEngine) -> None:
-    """Foreign keys on, WAL journal, and real transactions (BEGIN emitted by SQLAlchemy).
+def configure_sqlite(engine: Engine, *, begin: str = "BEGIN IMMEDIATE") -> None:
+    """Foreign keys on, WAL journal, and real transactions (`begin` emitted by SQLAlchemy).
 
     The sqlite3 driver's legacy transaction control does not BEGIN before SELECT or SAVEPOINT,
     which breaks SAVEPOINTs (nested transactions, the rolled-back test transaction) and
-    repeatable reads; the documented fix is to disable it and emit BEGIN ourselves.
+    repeatable reads; the documented fix is to disable it and emit BEGIN ourselves. A writer's
+    transactions BEGIN IMMEDIATE: they take the write lock first, so that writers on several
+    connections (the outbox's thread, the command line) wait for each other within the busy
+    timeout; a deferred transaction that read and then writes after another connection's
+    commit fails at once ("database is locked"), whatever the timeout.
     """
 
-    @event.listens_for(engine.sync_engine, "connect")
+    @event.listens_for(engine, "connect")
     def _on_connect(dbapi_connection: Any, _record: ConnectionPoolEntry) -> None:
         dbapi_connection.isolation_level = None
         cursor = dbapi_connection.cursor()
@@ -130,9 +136,9 @@ def _configure_sqlite(engine: AsyncEngine) -> None:
         finally:
             cursor.close()
 
-    @event.listens_for(engine.sync_engine, "begin")
+    @event.listens_for(engine, "begin")
     def _on_begin(connection: Connection) -> None:
-        connection.exec_driver_sql("BEGIN")
+        connection.exec_driver_sql(begin)
 
 
 class PoolOptions(TypedDict, total=False):
@@ -169,16 +175,14 @@ def create_engine(
     """
     parsed = make_url(url)
     if parsed.get_backend_name() == "sqlite":
-        database = parsed.database or ""
-        in_memory = database in ("", ":memory:") or database.startswith("file::memory:")
-        if in_memory:
+        if not on_disk(parsed):
             engine = create_async_engine(url, echo=echo, poolclass=StaticPool)
         else:
-            Path(database).expanduser().parent.mkdir(parents=True, exist_ok=True)
+            Path(parsed.database or "").expanduser().parent.mkdir(parents=True, exist_ok=True)
             engine = create_async_engine(
                 url, echo=echo, pool_size=1, max_overflow=0, pool_timeout=pool_timeout_s
             )
-        _configure_sqlite(engine)
+        configure_sqlite(engine.sync_engine)
         return engine
     return create_async_engine(
         url,
@@ -212,22 +216,17 @@ def create_read_engine(
     A read that gets no connection within `pool_timeout_s` fails with the pool's
     `TimeoutError` (answered 503), as a write does."""
     parsed = make_url(url)
-    database = parsed.database or ""
     if parsed.get_backend_name() == "postgresql":
         return create_async_engine(
             url, echo=echo, isolation_level="AUTOCOMMIT", pool_pre_ping=pre_ping,
             pool_size=pool_size, max_overflow=max_overflow, pool_timeout=pool_timeout_s,
         )  # fmt: skip
-    if (
-        parsed.get_backend_name() != "sqlite"
-        or database in ("", ":memory:")
-        or (database.startswith("file::memory:"))
-    ):
+    if parsed.get_backend_name() != "sqlite" or not on_disk(parsed):
         return None
     engine = create_async_engine(
         url, echo=echo, pool_size=connections, max_overflow=0, pool_timeout=pool_timeout_s
     )
-    _configure_sqlite(engine)
+    configure_sqlite(engine.sync_engine, begin="BEGIN")  # it only reads
 
     @event.listens_for(engine.sync_engine, "connect")
     def _read_only(dbapi_connection: Any, _record: ConnectionPoolEntry) -> None:
@@ -238,6 +237,12 @@ def create_read_engine(
             cursor.close()
 
     return engine
+
+
+def on_disk(url: URL) -> bool:
+    """A SQLite URL names a file (not an in-memory database)."""
+    database = url.database or ""
+    return not (database in ("", ":memory:") or database.startswith("file::memory:"))
 
 
 def create_sessionmaker(engine: AsyncEngine) -> async_sessionmaker[AsyncSession]:

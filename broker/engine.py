@@ -12,9 +12,8 @@ after the lock is released:
   best effort (a store that fails is retried and reported, never in a request's way).
 
 Control runs on the monotonic `Clock`; rides leave the engine in wall time (`to_wall`) and come
-back from the database through `from_wall`. Background tasks (the clock's tick, each car's
-adapter watch and command worker, the outbox writer, the store mirror) run under one
-`Supervisor`: restarted with backoff, visible in `/readyz`.
+back from the database through `from_wall`. Background tasks (the tick, the cars' watches and
+command workers, the outbox, the mirror) run under one `Supervisor`, restarted with backoff.
 """
 
 from __future__ import annotations
@@ -156,6 +155,7 @@ class Engine:
         self.started = False
         for pending in (self.outbox, self._models, self.heartbeats) if flush else ():
             await pending.flush()
+        await self.outbox.aclose()
 
     # ------------------------------------------------------------------ use cases
 

@@ -27,7 +27,9 @@ from sqlalchemy import exc as sa
 from sqlalchemy.ext.asyncio import AsyncEngine, AsyncSession, async_sessionmaker
 
 from broker.core.ride import Ride
+from broker.db import on_disk
 from broker.rides import service as rides
+from broker.sqlite_thread import Committed, SqliteThread
 
 __all__ = ["Fence", "Fenced", "NotStored", "Outbox", "is_transient"]
 
@@ -101,11 +103,18 @@ class Outbox:
         backoff_max_s: float = 2.0,
     ) -> None:
         self._sessionmaker = sessionmaker
-        # PostgreSQL: each batch as one statement in autocommit (`rides.save_rides_at_once`)
         bind = getattr(sessionmaker, "kw", {}).get("bind")
+        dialect = bind.dialect.name if isinstance(bind, AsyncEngine) else None
+        # PostgreSQL: each batch as one statement in autocommit (`rides.save_rides_at_once`)
         self._at_once = (
             bind.execution_options(isolation_level="AUTOCOMMIT")
-            if isinstance(bind, AsyncEngine) and bind.dialect.name == "postgresql"
+            if isinstance(bind, AsyncEngine) and dialect == "postgresql"
+            else None
+        )
+        # a SQLite file: each batch as one transaction in a thread of its own (`SqliteThread`)
+        self._thread = (
+            SqliteThread(bind.url)
+            if isinstance(bind, AsyncEngine) and dialect == "sqlite" and on_disk(bind.url)
             else None
         )
         self._on_stored = on_stored
@@ -161,6 +170,9 @@ class Outbox:
             try:
                 refused = await self._store(batch)
                 break
+            except Committed:  # stopping, once it was stored
+                self._settle(batch, {})
+                raise
             except asyncio.CancelledError:  # stopping: keep it for the last flush
                 self._pending = batch.before(self._pending)
                 raise
@@ -177,6 +189,10 @@ class Outbox:
                 await asyncio.sleep(delay)
                 delay = min(self._max, delay * 2)
         self.last_error = None
+        self._settle(batch, refused)
+
+    def _settle(self, batch: _Batch, refused: dict[str, str]) -> None:
+        """Announce what was stored and answer the receipts."""
         for ride in batch.changes:
             if ride.id not in refused:
                 self._on_stored(ride)
@@ -203,6 +219,8 @@ class Outbox:
         for ride in batch.rides.values():
             try:
                 await self._save([ride])
+            except Committed:  # only this ride: the batch is not stored
+                raise asyncio.CancelledError() from None
             except Exception as exc:
                 if is_transient(exc):
                     raise
@@ -222,6 +240,16 @@ class Outbox:
                 )  # fmt: skip
             if not held:
                 raise Fenced(fence.over if fence else "unfenced")
+        elif self._thread is not None and self._stored is not None and fence is None:
+            known = self._stored  # what the thread reads, while the loop goes on
+            stored = {ride.id: known[ride.id] for ride in batch if ride.id in known}
+            try:
+                await self._thread.transaction(
+                    lambda connection: rides.save_rides_on(connection, batch, stored=stored)
+                )
+            except Committed:
+                self._note_stored(batch)
+                raise
         else:
             async with self._sessionmaker() as session:
                 await rides.save_rides(session, batch, stored=self._stored)
@@ -229,6 +257,11 @@ class Outbox:
                     await fence(session)
                 await session.commit()
         self._note_stored(batch)
+
+    async def aclose(self) -> None:
+        """Close what the writes hold open (a SQLite file's writer thread)."""
+        if self._thread is not None:
+            await self._thread.aclose()
 
     def _note_stored(self, batch: list[Ride]) -> None:
         """How many transitions the database now holds per live ride (ended ones are dropped)."""

@@ -11,10 +11,12 @@ from dataclasses import dataclass
 from datetime import UTC, datetime
 from typing import Any
 
-from sqlalchemy import Table, bindparam, func, select, text, tuple_
+from sqlalchemy import Connection, Table, bindparam, func, select, text, tuple_
+from sqlalchemy.dialects.sqlite.pysqlite import SQLiteDialect_pysqlite
 from sqlalchemy.ext.asyncio import AsyncConnection, AsyncSession
 
 from broker.core.ride import TERMINAL, Ride, RideEvent, RideState, Transition
+from broker.db import UTCDateTime
 from broker.rides.models import RideRow, RideTransitionRow
 
 
@@ -141,6 +143,21 @@ async def save_rides(
         await session.execute(transitions_table.insert(), transitions)
 
 
+def save_rides_on(
+    connection: Connection, rides: Sequence[Ride], *, stored: Mapping[str, int]
+) -> None:
+    """`save_rides` on a sync connection to a SQLite file (its writer thread, `SqliteThread`),
+    as `save_rides_at_once` does on PostgreSQL: each statement takes all its rows as one JSON
+    array (`json_each`), so that the thread runs three statements for the whole batch instead
+    of one step per row, each of which would wait for the interpreter lock again."""
+    new, changed, transitions = _rows(rides, stored)
+    for row in changed:
+        row["id"] = row.pop("ride")
+    for statement, rows in zip(_SQLITE_SAVE, (new, changed, transitions), strict=True):
+        if rows:
+            connection.exec_driver_sql(statement, (json.dumps(rows, default=_sqlite_time),))
+
+
 _RIDE_VALUES = "state, elevator_id, target, robot_at_hall, failure_reason, updated_at"
 _NEW_RIDE = f"id, robot_id, client_request_id, origin, destination, footprint_m2, priority, \
 created_at, version, {_RIDE_VALUES}"
@@ -164,6 +181,28 @@ moves AS (
 SELECT EXISTS (SELECT FROM fence)
 """
 UNFENCED = "SELECT 1"
+
+
+def _fields(columns: str) -> str:
+    return ", ".join(f"json_extract(value, '$.{c}') AS {c}" for c in columns.split(", "))
+
+
+_SQLITE_SAVE = (
+    f"INSERT INTO rides ({_NEW_RIDE}) SELECT {_fields(_NEW_RIDE)} FROM json_each(?)",
+    f"""UPDATE rides SET ({_RIDE_VALUES}, version) = (
+  v.state, v.elevator_id, v.target, v.robot_at_hall, v.failure_reason, v.updated_at,
+  rides.version + 1)
+FROM (SELECT {_fields("id, " + _RIDE_VALUES)} FROM json_each(?)) AS v WHERE rides.id = v.id""",
+    f"INSERT INTO ride_transitions ({_TRANSITION}) SELECT {_fields(_TRANSITION)} FROM json_each(?)",
+)
+_SQLITE = SQLiteDialect_pysqlite()
+_SQLITE_TIME = UTCDateTime().dialect_impl(_SQLITE).bind_processor(_SQLITE)  # as SQLAlchemy stores
+
+
+def _sqlite_time(value: object) -> str:
+    if isinstance(value, datetime) and _SQLITE_TIME is not None:
+        return str(_SQLITE_TIME(value))
+    raise TypeError(f"{type(value).__name__} is not JSON serialisable")
 
 
 async def save_rides_at_once(

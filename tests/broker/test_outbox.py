@@ -5,10 +5,12 @@ from __future__ import annotations
 
 import asyncio
 import dataclasses
+import sqlite3
 from collections.abc import AsyncIterator
 
 import pytest
 from sqlalchemy import select
+from sqlalchemy.engine import make_url
 from sqlalchemy.ext.asyncio import AsyncSession, async_sessionmaker
 
 from broker.core.ride import Ride, RideEvent, advance, new_ride
@@ -134,8 +136,8 @@ def _lifecycle(ride_id: str) -> list[Ride]:
 
 
 async def test_both_ways_of_saving_store_the_same_rides(sessions, empty_database_url) -> None:
-    """The outbox's save (one statement on PostgreSQL, a transaction of three otherwise) and
-    `save_rides` on a session store the same rows, history and version."""
+    """The outbox's save (one statement on PostgreSQL, a transaction in the writer thread on a
+    SQLite file) and `save_rides` on a session store the same rows, history and version."""
     outbox = Outbox(sessions, on_stored=lambda ride: None)
     outbox.remember([])
     by_outbox, by_session = _lifecycle("o-1"), _lifecycle("s-1")
@@ -187,3 +189,72 @@ async def test_a_fenced_save_writes_nothing_and_is_retried_unacknowledged(
         writer.cancel()
         await asyncio.gather(writer, return_exceptions=True)
     assert await _stored(sessions, "f-1") is None
+
+
+def _sqlite_file(url: str) -> str:
+    if not url.startswith("sqlite"):
+        pytest.skip("the writer thread is a SQLite file's")
+    return str(make_url(url).database)
+
+
+async def test_a_batch_committed_while_stopping_is_answered_and_not_stored_again(
+    sessions, empty_database_url
+) -> None:
+    """Stopped while its thread runs a transaction, the outbox waits for its outcome: the
+    batch it committed is announced and acknowledged, and the last flush stores it no more."""
+    blocker = sqlite3.connect(_sqlite_file(empty_database_url), isolation_level=None)
+    announced: list[str] = []
+    outbox = Outbox(sessions, on_stored=lambda ride: announced.append(ride.id))
+    outbox.remember([])
+    try:
+        blocker.execute("BEGIN IMMEDIATE")  # another writer holds the lock: the thread waits
+        receipt = outbox.add(_lifecycle("c-1"))  # requested, accepted, cancelled
+        writer = asyncio.create_task(outbox.run())
+        await asyncio.sleep(0.3)
+        writer.cancel()
+        await asyncio.sleep(0.2)
+        assert not writer.done()  # waiting for the thread
+        blocker.execute("COMMIT")
+        with pytest.raises(asyncio.CancelledError):
+            await writer
+        assert receipt.done() and receipt.exception() is None
+        assert announced == ["c-1"] * 3 and outbox.pending == 0
+        await outbox.flush()  # the engine's last flush: nothing is left to store
+        assert not outbox.failed
+        stored = await _stored(sessions, "c-1")
+        assert stored is not None and stored.history == _lifecycle("c-1")[-1].history
+    finally:
+        blocker.close()
+        await outbox.aclose()
+
+
+async def test_the_writer_thread_and_other_writers_never_lock_each_other_out(
+    sessions, empty_database_url
+) -> None:
+    """Transactions that read and then write on the engine's connection, while the writer
+    thread commits rides on its own: each waits for the other's lock, none is refused."""
+    _sqlite_file(empty_database_url)
+    outbox = Outbox(sessions, on_stored=lambda ride: None)
+    outbox.remember([])
+    writer = asyncio.create_task(outbox.run())
+
+    async def register(i: int) -> None:
+        async with sessions() as session:
+            if await session.get(RobotRow, f"amr-{i + 2}") is None:  # a read, then a write
+                session.add(RobotRow(id=f"amr-{i + 2}", name="r", footprint_m2=0.5))
+                await asyncio.sleep(0.02)  # the thread commits meanwhile
+                await session.commit()
+
+    async def ride(i: int) -> None:
+        await outbox.add([_ride(f"w-{i}")])
+
+    try:
+        await asyncio.gather(*(register(i) for i in range(40)), *(ride(i) for i in range(40)))
+        assert not outbox.failed
+        async with sessions() as session:
+            assert len((await session.scalars(select(RobotRow.id))).all()) == 41
+            assert len((await session.scalars(select(RideRow.id))).all()) == 40
+    finally:
+        writer.cancel()
+        await asyncio.gather(writer, return_exceptions=True)
+        await outbox.aclose()
