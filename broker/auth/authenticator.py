@@ -5,6 +5,7 @@ writing its ``last_used_at``, would make every request a database transaction. H
 - a token's principal is looked up once and cached for `keep_s` seconds (an unknown token is
   looked up on every use: a new token works at once); the tokens asked for together share
   one query (`Gathered`: a thousand robots reconnecting after a restart make a few queries);
+  a token this process issues (a robot registered over the API) is cached as it is issued;
 - revocations reach the cache by one query for every cached token together: every
   `revoked_within_s` / 5 seconds, `run` reads the revoked credentials and forgets them; a cached
   principal is trusted only while what is known of it (its lookup, or the last sweep that
@@ -58,6 +59,7 @@ class Authenticator:
             table, "last_used_at", self._writer, resolution=LAST_USED_RESOLUTION, flush_s=flush_s
         )
         self._lookups = Gathered(self._lookup)
+        self.lookups = 0  # queries for tokens not cached
         self._sweeping: asyncio.Future[None] | None = None
 
     async def principal(self, token: str) -> Principal:
@@ -72,6 +74,17 @@ class Authenticator:
         principal = cached[0]
         self.uses.note(principal.credential_id, utcnow())
         return principal
+
+    def learn(self, token: str, principal: Principal) -> None:
+        """A token this process just issued (and committed): known at once, as if looked up
+        now, so that a robot registered here is not looked up on its first request."""
+        self._remember(token_key(token), principal, time.monotonic())
+
+    def _remember(self, key: str, principal: Principal, started: float) -> tuple[Principal, float]:
+        if len(self._cache) >= 100_000:  # bounded: forget everything, not grow
+            self._cache.clear()
+        self._cache[key] = (principal, started)
+        return principal, started
 
     def _trusted(self, fetched: float) -> bool:
         now = time.monotonic()
@@ -92,10 +105,9 @@ class Authenticator:
         """The tokens of `keys` in one query, cached (what the rows say is true from the
         query's start on)."""
         started = time.monotonic()
+        self.lookups += 1
         async with self._sessionmaker() as session:
             found = await lookup_hashes(session, keys)
-        if len(self._cache) + len(found) > 100_000:  # bounded: forget everything, not grow
-            self._cache.clear()
         fetched: dict[str, tuple[Principal, float] | InvalidToken] = {}
         for key, answer in found.items():
             if isinstance(answer, InvalidToken):
@@ -103,7 +115,7 @@ class Authenticator:
                 continue
             principal, last_used = answer
             self.uses.known(principal.credential_id, last_used)
-            fetched[key] = self._cache[key] = (principal, started)
+            fetched[key] = self._remember(key, principal, started)
         return fetched
 
     async def _sweep_once(self) -> None:

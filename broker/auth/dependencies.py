@@ -57,6 +57,14 @@ async def get_writer(request: Request) -> async_sessionmaker[AsyncSession]:
     return _sessionmaker(request)
 
 
+async def get_authenticator(request: Request) -> Authenticator:
+    """Who the tokens are (`Authenticator`), set by the lifespan."""
+    authenticator: Authenticator | None = getattr(request.app.state, "authenticator", None)
+    if authenticator is None:
+        raise RuntimeError("app.state.authenticator is not set: the lifespan did not run")
+    return authenticator
+
+
 async def get_session(request: Request) -> AsyncIterator[AsyncSession]:
     """One session per request. It does not commit: services commit what they change.
 
@@ -94,10 +102,7 @@ class Caller(SecurityBase):
         match = _HEADER.fullmatch(header)
         if match is None:
             raise InvalidToken("Authorization header must be 'Bearer <token>'")
-        authenticator: Authenticator | None = getattr(request.app.state, "authenticator", None)
-        if authenticator is None:
-            raise RuntimeError("app.state.authenticator is not set: the lifespan did not run")
-        principal = await authenticator.principal(match.group(1))
+        principal = await (await get_authenticator(request)).principal(match.group(1))
         if self._admit is not None:
             self._admit(principal)
         return principal

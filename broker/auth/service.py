@@ -155,16 +155,20 @@ async def lookup_hashes(
         if row.revoked_at is not None:
             found[row.token_hash] = InvalidToken("token revoked")
             continue
-        # the table's CHECK constraints keep kind and role in range
-        principal = Principal(
-            kind=cast(Kind, row.kind),
-            subject=row.subject,
-            role=cast(Role, row.role),
-            credential_id=row.id,
-            footprint_m2=footprint,
-        )
-        found[row.token_hash] = (principal, row.last_used_at)
+        found[row.token_hash] = (principal_of(row, footprint_m2=footprint), row.last_used_at)
     return found
+
+
+def principal_of(row: CredentialRow, *, footprint_m2: float | None) -> Principal:
+    """Who a credential is (`footprint_m2`: its robot's, None for an operator)."""
+    # the table's CHECK constraints keep kind and role in range
+    return Principal(
+        kind=cast(Kind, row.kind),
+        subject=row.subject,
+        role=cast(Role, row.role),
+        credential_id=row.id,
+        footprint_m2=footprint_m2,
+    )
 
 
 async def authenticate(session: AsyncSession, *, token: str) -> Principal:

@@ -10,14 +10,16 @@ from sqlalchemy.ext.asyncio import AsyncSession, async_sessionmaker
 
 from broker.api_types import RobotIdPath
 from broker.audit.service import record
+from broker.auth.authenticator import Authenticator
 from broker.auth.dependencies import (
+    get_authenticator,
     get_reader,
     get_readers,
     get_session,
     require_operator,
     require_robot_or_operator,
 )
-from broker.auth.service import Principal, authorize_robot, create_robot_credential
+from broker.auth.service import Principal, authorize_robot, create_robot_credential, principal_of
 from broker.engine import Engine
 from broker.errors import ERROR_RESPONSES, Conflict
 from broker.events import EventBus
@@ -63,10 +65,11 @@ async def register_robot(
     session: Session,
     engine: Broker,
     principal: Annotated[Principal, Depends(require_operator("operator"))],
+    authenticator: Annotated[Authenticator, Depends(get_authenticator)],
 ) -> RobotCreated:
     if await session.get(RobotRow, body.id) is not None:
         raise Conflict(f"robot {body.id!r} is already registered")
-    _, token = await create_robot_credential(
+    credential, token = await create_robot_credential(
         session, robot_id=body.id, name=body.name, footprint_m2=body.footprint_m2
     )
     await record(
@@ -79,6 +82,7 @@ async def register_robot(
     await session.commit()
     row = await session.get(RobotRow, body.id)
     assert row is not None
+    authenticator.learn(token, principal_of(credential, footprint_m2=row.footprint_m2))
     return RobotCreated(robot=_out(row, engine), token=token)
 
 

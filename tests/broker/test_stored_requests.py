@@ -1,6 +1,6 @@
-"""A ride request reads the rides table only when it may hold the request: `PairFilter` never
+"""What a request reads: the rides table only when it may hold the request (`PairFilter` never
 says "not stored" of a stored pair, and a re-sent request of an ended ride gets that ride, in
-the broker that took it and in one restarted on its database."""
+the broker that took it and in one restarted on its database), and no token it issued."""
 
 from __future__ import annotations
 
@@ -79,3 +79,33 @@ async def test_a_new_request_reads_nothing_and_a_resent_ended_one_gets_its_ride(
                 conflict = await robot.post("/api/v1/rides", json={**body, "destination": "3"})
                 assert conflict.status_code == 409
             assert broker.app.state.engine._requests.reads >= 1
+
+
+async def test_a_robot_registered_here_is_not_looked_up_on_its_first_request(
+    empty_database_url,
+) -> None:
+    """A token the broker issues is known to it at once; one issued elsewhere (the command
+    line) is looked up on its first use, then cached."""
+    async with emulated_site(SITE) as (_, site):
+        async with running_broker(empty_database_url, site) as broker:
+            admin = await make_token(empty_database_url)
+            authenticator = broker.app.state.authenticator
+            async with broker.client(admin) as operator:
+                created = await operator.post("/api/v1/robots", json={"id": "amr-7"})
+                assert created.status_code == 201, created.text
+            looked_up = authenticator.lookups  # the admin's token, from the command line
+            assert looked_up >= 1
+            async with broker.client(created.json()["token"]) as robot:
+                me = await robot.get("/api/v1/me")
+                assert me.json() == {"kind": "robot", "subject": "amr-7", "role": "robot"}
+                ride = await robot.post(
+                    "/api/v1/rides",
+                    json={"client_request_id": "m-1", "origin": "2", "destination": "0"},
+                )
+                assert ride.status_code == 201, ride.text
+            assert authenticator.lookups == looked_up  # issued here: never looked up
+            other = await make_token(empty_database_url, robot="amr-8")
+            async with broker.client(other) as robot:
+                assert (await robot.get("/api/v1/me")).status_code == 200
+                assert (await robot.get("/api/v1/me")).status_code == 200
+            assert authenticator.lookups == looked_up + 1
