@@ -260,6 +260,12 @@ def _started(freeze_gc: bool) -> None:
         # sight (gc.freeze), its full collections scan only what came later
         gc.collect()
         gc.freeze()
+        # the youngest generation is collected once 20,000 objects more were made than freed
+        # (Python's default is 700): fifty requests in flight hold a few hundred objects each,
+        # so the count crossed 700 about 160 times a thousand ride requests, with a collection
+        # of the middle generation every tenth time; that was about a tenth of the loop's CPU
+        # (`bench/api_load.py`). The garbage a collection would find waits a little longer
+        gc.set_threshold(20_000, 10, 10)
 
 
 # reported in /readyz without making the broker unready: rides go on without them
