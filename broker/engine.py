@@ -1,10 +1,8 @@
 """The engine: the broker's use cases, around the pure dispatcher.
 
-Routers and other transports call its methods (`request_ride`, `progress`, `observe`, `cancel`,
-`heartbeat`, `set_mode`, and the reads `ride`, `car`, `cars`, `queue`, `robot`) and nothing
-else of the broker's live state. Each use case runs one input through the `Dispatcher` under
-the engine's lock, which guards the dispatcher's memory only; what the input changed leaves
-after the lock is released:
+Routers and other transports call its use cases and reads, nothing else of the broker's live
+state. Each use case runs one input through the `Dispatcher` under the engine's lock, which
+guards the dispatcher's memory only; what the input changed leaves after the lock is released:
 - device commands go to each car's command queue, sent in order by that car's worker;
 - ride changes go to the `Outbox`, stored in order and then announced on the `EventBus`; a
   use case answers only once its change is stored (`NotStored` after `ack_timeout_s`);
@@ -153,7 +151,9 @@ class Engine:
         for adapter in self._adapters.values():
             await adapter.aclose()
         self.started = False
-        for pending in (self.outbox, self._models, self.heartbeats) if flush else ():
+        if flush:  # bounded, so that a broker stops even with its database down
+            await self.outbox.drain(within_s=self.settings.database.ack_timeout_s)
+        for pending in (self._models, self.heartbeats) if flush else ():
             await pending.flush()
         await self.outbox.aclose()
 

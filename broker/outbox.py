@@ -186,8 +186,12 @@ class Outbox:
                     self.last_error,
                     delay,
                 )
+            try:
                 await asyncio.sleep(delay)
-                delay = min(self._max, delay * 2)
+            except asyncio.CancelledError:  # stopping while the database is down: keep it
+                self._pending = batch.before(self._pending)
+                raise
+            delay = min(self._max, delay * 2)
         self.last_error = None
         self._settle(batch, refused)
 
@@ -257,6 +261,20 @@ class Outbox:
                     await fence(session)
                 await session.commit()
         self._note_stored(batch)
+
+    async def drain(self, *, within_s: float) -> None:
+        """The last flush, when the broker stops: what is pending is stored, or after
+        `within_s` (a database that does not answer) left pending and logged, never acknowledged:
+        the robots re-send what they were not answered."""
+        try:
+            async with asyncio.timeout(within_s):
+                await self.flush()
+        except TimeoutError:
+            log.error(
+                "stopping with %d ride changes not stored: the database did not answer within "
+                "%.1f s (%s); none was acknowledged",
+                self.pending, within_s, self.last_error,
+            )  # fmt: skip
 
     async def aclose(self) -> None:
         """Close what the writes hold open (a SQLite file's writer thread)."""

@@ -124,6 +124,37 @@ async def test_while_the_database_is_down_nothing_is_lost_and_nothing_is_acknowl
         await down.dispose()
 
 
+async def test_stopped_while_the_database_is_down_it_keeps_the_batch_and_stops_in_time(
+    sessions,
+) -> None:
+    """Cancelled while it waits to retry, the writer keeps the batch for the last flush; the
+    last flush (`drain`) gives up in its bound, unacknowledged, and a later one stores it."""
+    down = create_engine("postgresql+asyncpg://postgres@127.0.0.1:9/nothing-listens-here")
+    current = {"maker": create_sessionmaker(down)}
+    outbox = Outbox(
+        lambda: current["maker"](),  # type: ignore[arg-type,return-value]
+        on_stored=lambda ride: None,
+        backoff_initial_s=0.05,
+        backoff_max_s=0.05,
+    )
+    writer = asyncio.create_task(outbox.run())
+    try:
+        receipt = outbox.add([_ride("d-1")])
+        await asyncio.sleep(0.2)  # it failed, and waits to retry
+        writer.cancel()
+        await asyncio.gather(writer, return_exceptions=True)
+        assert outbox.pending == 1  # kept, not dropped
+        async with asyncio.timeout(2):
+            await outbox.drain(within_s=0.3)  # the database is still down: it stops anyway
+        assert outbox.pending == 1 and not receipt.done()
+        current["maker"] = sessions
+        await outbox.drain(within_s=5)
+        assert outbox.pending == 0 and receipt.done() and receipt.exception() is None
+        assert (await _stored(sessions, "d-1")) is not None
+    finally:
+        await down.dispose()
+
+
 def _lifecycle(ride_id: str) -> list[Ride]:
     """A ride's versions from its request to its end, each a step the outbox is given."""
     at = 1_700_000_000.0

@@ -86,26 +86,28 @@ async def test_a_robot_registered_here_is_not_looked_up_on_its_first_request(
 ) -> None:
     """A token the broker issues is known to it at once; one issued elsewhere (the command
     line) is looked up on its first use, then cached."""
-    async with emulated_site(SITE) as (_, site):
-        async with running_broker(empty_database_url, site) as broker:
-            admin = await make_token(empty_database_url)
-            authenticator = broker.app.state.authenticator
-            async with broker.client(admin) as operator:
-                created = await operator.post("/api/v1/robots", json={"id": "amr-7"})
-                assert created.status_code == 201, created.text
-            looked_up = authenticator.lookups  # the admin's token, from the command line
-            assert looked_up >= 1
-            async with broker.client(created.json()["token"]) as robot:
-                me = await robot.get("/api/v1/me")
-                assert me.json() == {"kind": "robot", "subject": "amr-7", "role": "robot"}
-                ride = await robot.post(
-                    "/api/v1/rides",
-                    json={"client_request_id": "m-1", "origin": "2", "destination": "0"},
-                )
-                assert ride.status_code == 201, ride.text
-            assert authenticator.lookups == looked_up  # issued here: never looked up
-            other = await make_token(empty_database_url, robot="amr-8")
-            async with broker.client(other) as robot:
-                assert (await robot.get("/api/v1/me")).status_code == 200
-                assert (await robot.get("/api/v1/me")).status_code == 200
-            assert authenticator.lookups == looked_up + 1
+    async with (
+        emulated_site(SITE) as (_, site),
+        running_broker(empty_database_url, site) as broker,
+    ):
+        admin = await make_token(empty_database_url)
+        authenticator = broker.app.state.authenticator
+        async with broker.client(admin) as operator:
+            created = await operator.post("/api/v1/robots", json={"id": "amr-7"})
+            assert created.status_code == 201, created.text
+        looked_up = authenticator.lookups  # the admin's token, from the command line
+        assert looked_up >= 1
+        async with broker.client(created.json()["token"]) as robot:
+            me = await robot.get("/api/v1/me")
+            assert me.json() == {"kind": "robot", "subject": "amr-7", "role": "robot"}
+            ride = await robot.post(
+                "/api/v1/rides",
+                json={"client_request_id": "m-1", "origin": "2", "destination": "0"},
+            )
+            assert ride.status_code == 201, ride.text
+        assert authenticator.lookups == looked_up  # issued here: never looked up
+        other = await make_token(empty_database_url, robot="amr-8")
+        async with broker.client(other) as robot:
+            assert (await robot.get("/api/v1/me")).status_code == 200
+            assert (await robot.get("/api/v1/me")).status_code == 200
+        assert authenticator.lookups == looked_up + 1
