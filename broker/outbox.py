@@ -245,12 +245,9 @@ class Outbox:
             if not held:
                 raise Fenced(fence.over if fence else "unfenced")
         elif self._thread is not None and self._stored is not None and fence is None:
-            known = self._stored  # what the thread reads, while the loop goes on
-            stored = {ride.id: known[ride.id] for ride in batch if ride.id in known}
+            writes = rides.sqlite_writes(batch, stored=self._stored)
             try:
-                await self._thread.transaction(
-                    lambda connection: rides.save_rides_on(connection, batch, stored=stored)
-                )
+                await self._thread.transaction(lambda connection: rides.save_on(connection, writes))
             except Committed:
                 self._note_stored(batch)
                 raise

@@ -143,19 +143,26 @@ async def save_rides(
         await session.execute(transitions_table.insert(), transitions)
 
 
-def save_rides_on(
-    connection: Connection, rides: Sequence[Ride], *, stored: Mapping[str, int]
-) -> None:
-    """`save_rides` on a sync connection to a SQLite file (its writer thread, `SqliteThread`),
-    as `save_rides_at_once` does on PostgreSQL: each statement takes all its rows as one JSON
-    array (`json_each`), so that the thread runs three statements for the whole batch instead
-    of one step per row, each of which would wait for the interpreter lock again."""
+def sqlite_writes(rides: Sequence[Ride], *, stored: Mapping[str, int]) -> list[tuple[str, str]]:
+    """`save_rides` for a SQLite file as statements and their one parameter each (`save_on`):
+    each statement takes all its rows as one JSON array (`json_each`), so that the writer
+    thread (`SqliteThread`) runs three statements for the whole batch instead of one step per
+    row, each of which would wait for the interpreter lock again. Made on the event loop, so
+    that the thread runs no Python between its statements."""
     new, changed, transitions = _rows(rides, stored)
     for row in changed:
         row["id"] = row.pop("ride")
-    for statement, rows in zip(_SQLITE_SAVE, (new, changed, transitions), strict=True):
-        if rows:
-            connection.exec_driver_sql(statement, (json.dumps(rows, default=_sqlite_time),))
+    return [
+        (statement, json.dumps(rows, default=_sqlite_time))
+        for statement, rows in zip(_SQLITE_SAVE, (new, changed, transitions), strict=True)
+        if rows
+    ]
+
+
+def save_on(connection: Connection, writes: Sequence[tuple[str, str]]) -> None:
+    """Run `sqlite_writes` on a sync connection (in the writer thread)."""
+    for statement, rows in writes:
+        connection.exec_driver_sql(statement, (rows,))
 
 
 _RIDE_VALUES = "state, elevator_id, target, robot_at_hall, failure_reason, updated_at"

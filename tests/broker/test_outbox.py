@@ -9,7 +9,7 @@ import sqlite3
 from collections.abc import AsyncIterator
 
 import pytest
-from sqlalchemy import select
+from sqlalchemy import select, text
 from sqlalchemy.engine import make_url
 from sqlalchemy.ext.asyncio import AsyncSession, async_sessionmaker
 
@@ -161,7 +161,14 @@ def _lifecycle(ride_id: str) -> list[Ride]:
     versions = [_ride(ride_id, at=at)]
     for n, event in enumerate((RideEvent.accept, RideEvent.cancel), start=1):
         versions.append(
-            advance(versions[-1], event, at=at + n, actor="robot:amr-1", cause=f"step {n}")
+            advance(
+                versions[-1],
+                event,
+                at=at + n + 0.25,
+                actor="robot:amr-1",
+                cause=f"step {n}",
+                detail={"step": n, "note": "ü"},
+            )
         )
     return versions
 
@@ -189,6 +196,20 @@ async def test_both_ways_of_saving_store_the_same_rides(sessions, empty_database
             select(RideRow.id, RideRow.version).where(RideRow.id.in_(["o-1", "s-1"]))
         )
         assert dict(versions.all()) == {"o-1": 3, "s-1": 3}
+        # as the database holds them (SQLite compares its times as text): the same values
+        # (the JSON details are compared parsed, in the rides above)
+        raw = {}
+        for ride_id in ("o-1", "s-1"):
+            ride_row = await session.execute(
+                text("SELECT created_at, updated_at, robot_at_hall, footprint_m2 FROM rides "
+                     "WHERE id = :id"), {"id": ride_id},
+            )  # fmt: skip
+            moves = await session.execute(
+                text("SELECT seq, at, cause FROM ride_transitions WHERE ride_id = :id "
+                     "ORDER BY seq"), {"id": ride_id},
+            )  # fmt: skip
+            raw[ride_id] = (ride_row.one(), moves.all())
+        assert raw["o-1"] == raw["s-1"]
 
 
 @pytest.mark.postgres
