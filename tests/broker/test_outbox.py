@@ -4,9 +4,10 @@ a database that is down loses nothing, and a receipt is done only once its chang
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import dataclasses
 import sqlite3
-from collections.abc import AsyncIterator
+from collections.abc import AsyncIterator, Callable
 
 import pytest
 from sqlalchemy import select, text
@@ -95,33 +96,49 @@ async def test_a_nul_character_in_one_ride_blocks_no_other_on_postgresql(
     assert (await _stored(sessions, "r-2")) is not None
 
 
-async def test_while_the_database_is_down_nothing_is_lost_and_nothing_is_acknowledged(
-    sessions,
-) -> None:
+@contextlib.asynccontextmanager
+async def _on_a_database_that_is_down(
+    sessions: async_sessionmaker[AsyncSession], *, backoff_s: float
+) -> AsyncIterator[tuple[Outbox, Callable[[], None]]]:
+    """An outbox whose database is down (nothing listens on its port), and the call that
+    brings it back (`sessions`)."""
     down = create_engine("postgresql+asyncpg://postgres@127.0.0.1:9/nothing-listens-here")
     current = {"maker": create_sessionmaker(down)}
     outbox = Outbox(
         lambda: current["maker"](),  # type: ignore[arg-type,return-value]
         on_stored=lambda ride: None,
-        backoff_initial_s=0.01,
+        backoff_initial_s=backoff_s,
         backoff_max_s=0.05,
     )
-    writer = asyncio.create_task(outbox.run())
+
+    def answers() -> None:
+        current["maker"] = sessions
+
     try:
-        receipt = outbox.add([_ride("r-1")])
-        await asyncio.sleep(0.2)
-        assert not receipt.done()  # not stored, so not acknowledged
-        assert outbox.last_error is not None and "refused" in outbox.last_error.lower()
-        assert outbox.pending == 0  # the batch is in the writer's hands, retried
-        current["maker"] = sessions  # the database answers again
-        async with asyncio.timeout(5):
-            await receipt
-        assert outbox.last_error is None
-        assert (await _stored(sessions, "r-1")) is not None
+        yield outbox, answers
     finally:
-        writer.cancel()
-        await asyncio.gather(writer, return_exceptions=True)
         await down.dispose()
+
+
+async def test_while_the_database_is_down_nothing_is_lost_and_nothing_is_acknowledged(
+    sessions,
+) -> None:
+    async with _on_a_database_that_is_down(sessions, backoff_s=0.01) as (outbox, answers):
+        writer = asyncio.create_task(outbox.run())
+        try:
+            receipt = outbox.add([_ride("r-1")])
+            await asyncio.sleep(0.2)
+            assert not receipt.done()  # not stored, so not acknowledged
+            assert outbox.last_error is not None and "refused" in outbox.last_error.lower()
+            assert outbox.pending == 0  # the batch is in the writer's hands, retried
+            answers()  # the database answers again
+            async with asyncio.timeout(5):
+                await receipt
+            assert outbox.last_error is None
+            assert (await _stored(sessions, "r-1")) is not None
+        finally:
+            writer.cancel()
+            await asyncio.gather(writer, return_exceptions=True)
 
 
 async def test_stopped_while_the_database_is_down_it_keeps_the_batch_and_stops_in_time(
@@ -129,16 +146,8 @@ async def test_stopped_while_the_database_is_down_it_keeps_the_batch_and_stops_i
 ) -> None:
     """Cancelled while it waits to retry, the writer keeps the batch for the last flush; the
     last flush (`drain`) gives up in its bound, unacknowledged, and a later one stores it."""
-    down = create_engine("postgresql+asyncpg://postgres@127.0.0.1:9/nothing-listens-here")
-    current = {"maker": create_sessionmaker(down)}
-    outbox = Outbox(
-        lambda: current["maker"](),  # type: ignore[arg-type,return-value]
-        on_stored=lambda ride: None,
-        backoff_initial_s=0.05,
-        backoff_max_s=0.05,
-    )
-    writer = asyncio.create_task(outbox.run())
-    try:
+    async with _on_a_database_that_is_down(sessions, backoff_s=0.05) as (outbox, answers):
+        writer = asyncio.create_task(outbox.run())
         receipt = outbox.add([_ride("d-1")])
         await asyncio.sleep(0.2)  # it failed, and waits to retry
         writer.cancel()
@@ -147,12 +156,10 @@ async def test_stopped_while_the_database_is_down_it_keeps_the_batch_and_stops_i
         async with asyncio.timeout(2):
             await outbox.drain(within_s=0.3)  # the database is still down: it stops anyway
         assert outbox.pending == 1 and not receipt.done()
-        current["maker"] = sessions
+        answers()
         await outbox.drain(within_s=5)
         assert outbox.pending == 0 and receipt.done() and receipt.exception() is None
         assert (await _stored(sessions, "d-1")) is not None
-    finally:
-        await down.dispose()
 
 
 def _lifecycle(ride_id: str) -> list[Ride]:
