@@ -6,6 +6,7 @@ from typing import Annotated
 
 from fastapi import APIRouter, Depends, status
 from sqlalchemy import select
+from sqlalchemy.exc import IntegrityError
 from sqlalchemy.ext.asyncio import AsyncSession, async_sessionmaker
 
 from broker.api_types import RobotIdPath
@@ -19,7 +20,7 @@ from broker.auth.dependencies import (
     require_operator,
     require_robot_or_operator,
 )
-from broker.auth.service import Principal, authorize_robot, create_robot_credential, principal_of
+from broker.auth.service import Principal, authorize_robot, create_credential, principal_of
 from broker.engine import Engine
 from broker.errors import ERROR_RESPONSES, Conflict
 from broker.events import EventBus
@@ -62,16 +63,25 @@ def _out(row: RobotRow, engine: Engine) -> RobotOut:
 @router.post("", status_code=status.HTTP_201_CREATED, response_model=RobotCreated)
 async def register_robot(
     body: RobotCreate,
+    readers: Readers,
     session: Session,
     engine: Broker,
     principal: Annotated[Principal, Depends(require_operator("operator"))],
     authenticator: Annotated[Authenticator, Depends(get_authenticator)],
 ) -> RobotCreated:
-    if await session.get(RobotRow, body.id) is not None:
-        raise Conflict(f"robot {body.id!r} is already registered")
-    credential, token = await create_robot_credential(
-        session, robot_id=body.id, name=body.name, footprint_m2=body.footprint_m2
-    )
+    # looked up on a reader: the writer's one transaction is then the three inserts alone
+    # (SQLite: one connection for every writer, each statement a hop through the loop)
+    async with readers() as reader:
+        if await reader.get(RobotRow, body.id) is not None:
+            raise Conflict(f"robot {body.id!r} is already registered")
+    robot = RobotRow(id=body.id, name=body.name or body.id, footprint_m2=body.footprint_m2)
+    session.add(robot)
+    try:
+        credential, token = await create_credential(
+            session, kind="robot", subject=body.id, role="robot"
+        )
+    except IntegrityError:  # registered meanwhile, by a request that passed the check too
+        raise Conflict(f"robot {body.id!r} is already registered") from None
     await record(
         session,
         actor=f"operator:{principal.subject}",
@@ -80,10 +90,8 @@ async def register_robot(
         detail={"footprint_m2": body.footprint_m2},
     )
     await session.commit()
-    row = await session.get(RobotRow, body.id)
-    assert row is not None
-    authenticator.learn(token, principal_of(credential, footprint_m2=row.footprint_m2))
-    return RobotCreated(robot=_out(row, engine), token=token)
+    authenticator.learn(token, principal_of(credential, footprint_m2=robot.footprint_m2))
+    return RobotCreated(robot=_out(robot, engine), token=token)
 
 
 @router.get("", response_model=list[RobotOut])

@@ -1,12 +1,17 @@
-"""A fleet asking at once, over real HTTP, on both databases: fifty robots posting rides at
-the same moment all get their ride; twenty re-sends of one request make one ride; reads while
-rides are being made answer. No answer may be a 5xx (the figures are in bench/api_load.py)."""
+"""A fleet asking at once, over real HTTP, on both databases: fifty robots registered at once
+and then posting rides at the same moment all get their ride; twenty re-sends of one request
+make one ride, twenty registrations of one robot one robot; reads while rides are being made
+answer. No answer may be a 5xx (the figures are in bench/api_load.py)."""
 
 from __future__ import annotations
 
 import asyncio
 from pathlib import Path
 
+from sqlalchemy import func, select
+
+from broker.auth.models import CredentialRow
+from broker.db import create_engine
 from site_model import load_site
 
 from .harness import emulated_site, make_token, running_broker
@@ -19,17 +24,21 @@ async def test_fifty_robots_asking_at_once_all_get_their_ride(empty_database_url
     async with emulated_site(SITE) as (_, site), running_broker(empty_database_url, site) as b:
         admin = await make_token(b.database_url)
         async with b.client(admin) as operator:
-            gate = asyncio.Semaphore(10)
 
             async def register(i: int) -> str:
-                async with gate:
-                    answer = await operator.post(
-                        "/api/v1/robots", json={"id": f"amr-{i}", "footprint_m2": 0.3}
-                    )
+                answer = await operator.post(
+                    "/api/v1/robots", json={"id": f"amr-{i}", "footprint_m2": 0.3}
+                )
                 assert answer.status_code == 201, answer.text
                 return str(answer.json()["token"])
 
             tokens = await asyncio.gather(*(register(i) for i in range(ROBOTS + 1)))
+            twins = await asyncio.gather(
+                *(operator.post("/api/v1/robots", json={"id": "twin"}) for _ in range(20))
+            )
+            assert sorted(a.status_code for a in twins) == [201] + [409] * 19, [
+                a.text for a in twins
+            ]
             clients = [b.client(token) for token in tokens]
             try:
                 body = {"client_request_id": "r", "origin": "0", "destination": "2"}
@@ -53,3 +62,10 @@ async def test_fifty_robots_asking_at_once_all_get_their_ride(empty_database_url
                     await client.aclose()
             listed = await operator.get("/api/v1/rides", params={"limit": 1000})
             assert len(listed.json()) == ROBOTS + 1  # and each is stored
+    engine = create_engine(b.database_url)
+    try:
+        async with engine.connect() as connection:
+            count = select(func.count()).where(CredentialRow.subject == "twin")
+            assert (await connection.execute(count)).scalar_one() == 1
+    finally:
+        await engine.dispose()
