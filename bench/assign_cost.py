@@ -12,9 +12,15 @@ one by one: an at-hall `request` of a new robot, then a `tick` (what the clock s
   nobody stays queued and the plan grows to 2W stops). The plan is built directly (one ride
   after another, none delayed by another yet), not by W insertions.
 
+- `fleet`: C cars (C = 10, 100) of the load benchmark's tower (`bench/broker_load.py`, 10
+  floors), every car told where it is; 300 at-hall rides between random floors (seeded), one
+  every 0.5 s with a tick between: the cost of one request when every car may take it (the
+  first 100 warm the plans up, the rest are timed).
+
 Insertion searches are counted by wrapping `assignment.insert_ride`.
 
     python bench/assign_cost.py [--waiting 10,100,1000] [--planned 10,30,100] [--probes 5]
+        [--fleet 10,100]
 
 Prints a table and, last, a line of key=value pairs.
 """
@@ -23,6 +29,7 @@ from __future__ import annotations
 
 import argparse
 import itertools
+import random
 import statistics
 import sys
 import time
@@ -39,7 +46,7 @@ from broker.core.dispatcher import Dispatcher
 from broker.core.inputs import DoorState, Health
 from broker.core.planner import Stop
 from broker.core.ride import RideState
-from site_model import load_site
+from site_model import Site, load_site
 
 SITE = Path(__file__).resolve().parents[1] / "examples/paper-building/site.yaml"
 SEARCHES = [0]
@@ -107,18 +114,58 @@ def measure(scenario: str, waiting: int, probes: int) -> dict[str, float]:
     }
 
 
+def fleet(cars: int) -> dict[str, float]:
+    from bench.broker_load import tower
+
+    site = Site.model_validate(tower(cars, 10))
+    ids = (f"ride-{i}" for i in itertools.count(1))
+    d = Dispatcher(site, DispatchConfig(), new_id=lambda: next(ids))
+    for car in site.elevators:
+        d.adapter_state(
+            elevator_id=car.id, health=Health.connected, floor="0", door=DoorState.closed,
+            now=0.0,
+        )  # fmt: skip
+    rng, floors = random.Random(1), [str(f) for f in range(10)]
+    request_s, request_n = [], []
+    for i in range(300):
+        now = 1.0 + 0.5 * i
+        origin, destination = rng.sample(floors, 2)
+        SEARCHES[0] = 0
+        start = time.perf_counter()
+        d.request(
+            robot_id=f"r{i}", client_request_id="c", origin=origin, destination=destination,
+            footprint_m2=0.3, priority=0, at_hall=True, now=now,
+        )  # fmt: skip
+        if i >= 100:
+            request_s.append(time.perf_counter() - start)
+            request_n.append(SEARCHES[0])
+        d.tick(now=now + 0.25)
+    return {
+        "request_ms": statistics.median(request_s) * 1000,
+        "request_searches": statistics.median(request_n),
+        "tick_ms": float("nan"),
+        "tick_searches": 0.0,
+    }
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--waiting", default="10,100,1000")
     parser.add_argument("--planned", default="10,30,100")
     parser.add_argument("--probes", type=int, default=5)
+    parser.add_argument("--fleet", default="10,100")
     args = parser.parse_args()
     assignment.insert_ride = _counted  # type: ignore[assignment]  (this process only)
     rows: dict[tuple[str, int], dict[str, float]] = {}
     for scenario, levels in (("queued", args.waiting), ("planned", args.planned)):
         for w in (int(x) for x in levels.split(",") if x):
             rows[scenario, w] = measure(scenario, w, args.probes)
-    print("| scenario | W | request p50 ms | searches/request | tick p50 ms | searches/tick |")
+    for c in (int(x) for x in args.fleet.split(",") if x):
+        rows["fleet", c] = fleet(c)
+    print(
+        "| scenario | W (C: cars) | request p50 ms | searches/request | tick p50 ms "
+        "| searches/tick |"
+    )
     print("|---|---|---|---|---|---|")
     for (scenario, w), r in rows.items():
         print(
@@ -126,7 +173,7 @@ def main() -> None:
             f"| {r['tick_ms']:.2f} | {r['tick_searches']:.0f} |"
         )
     pairs = []
-    for scenario in ("queued", "planned"):
+    for scenario in ("queued", "planned", "fleet"):
         ws = sorted(w for s, w in rows if s == scenario)
         for w in ws:
             r = rows[scenario, w]

@@ -11,9 +11,12 @@ charged to its rides, profile), and a failed (ride, car) pair is not searched ag
 car's version moved on. This is exact: a search depends on the car's state only, not on the
 time, so with the same car state it fails again and only the searches that would fail anyway
 are skipped. A ride that failed on every car it may take is skipped in O(1) until some car
-changes. Of the rides still worth a search, at most `DispatchConfig.assign_tries` are searched
-per input, in rank order (the first always): the rest wait for the next input (the clock ticks
-every 0.2 s). A ride larger than the empty car is ruled out without a search and costs no try.
+changes. A car's version is taken when a search of it needs it (of 100 idle cars, the few the
+bound leaves), every car's only when a waiting ride was ruled out (to tell whether a car
+changed since). Of the rides still worth a search, at most `DispatchConfig.assign_tries` are
+searched per input, in rank order (the first always): the rest wait for the next input (the
+clock ticks every 0.2 s). A ride larger than the empty car is ruled out without a search and
+costs no try.
 """
 
 from __future__ import annotations
@@ -144,10 +147,20 @@ def assign(t: Turn) -> None:
     for r in t.rides.in_states(*ABOARD):
         if r.elevator_id in aboard:
             aboard[r.elevator_id][r.id] = r.footprint_m2
-    contexts = {c.id: context(t, c, aboard[c.id]) for c in t.cars.values() if c.assignable}
-    if frozenset(contexts) != memo.assignable:
-        memo.assignable = frozenset(contexts)
+    assignable = frozenset(c.id for c in t.cars.values() if c.assignable)
+    if assignable != memo.assignable:
+        memo.assignable = assignable
         memo.generation += 1
+    contexts: dict[str, Context] = {}
+
+    def context_of(car: Car) -> Context:  # when a search needs it (its version moves on then)
+        if car.id not in contexts:
+            contexts[car.id] = context(t, car, aboard[car.id])
+        return contexts[car.id]
+
+    if any(r.id in memo.ruled_out for r in waiting):  # `settled` needs every version current
+        for car_id in assignable:
+            context_of(t.cars[car_id])
 
     def key(r: Ride) -> tuple[float, float]:
         return rank(t.config, r, t.now)
@@ -169,12 +182,13 @@ def assign(t: Turn) -> None:
         tried = False
         candidates = []
         for n, car in enumerate(t.cars.values()):
-            ctx = contexts.get(car.id)
-            if ctx is None or not car.serves(ride.origin, ride.destination):
+            if car.id not in assignable or not car.serves(ride.origin, ride.destination):
                 continue
-            if (car.id == avoid_car and t.now < avoid_until) or failed.get(car.id) == ctx.version:
+            if car.id == avoid_car and t.now < avoid_until:
                 continue
-            candidates.append((lower_bound(car.profile, ctx.start, ride), n, car, ctx))
+            if car.id in failed and failed[car.id] == context_of(car).version:
+                continue
+            candidates.append((lower_bound(car.profile, start_floor(car), ride), n, car))
         # branch and bound: the cars by the least their insertion could cost; a car whose
         # bound exceeds the best cost found cannot win, nor can a later car of the site's
         # order whose bound equals it (ties go to the earlier car). The choice is the one
@@ -182,13 +196,13 @@ def assign(t: Turn) -> None:
         # of 100 idle cars, the nearest
         candidates.sort(key=lambda c: (c[0], c[1]))
         best_n = 0
-        for bound, n, car, ctx in candidates:
+        for bound, n, car in candidates:
             if best is not None:
                 if bound > best[1].cost_s + BOUND_SLACK_S:
                     break
                 if bound > best[1].cost_s - BOUND_SLACK_S and n > best_n:
                     continue
-            found = None
+            ctx, found = context_of(car), None
             room = len(ctx.in_plan) < t.config.max_plan_rides  # the planning horizon
             if room and fits(car.profile, {ride.id: ride.footprint_m2}):  # else no plan can
                 tried = True
