@@ -10,13 +10,15 @@ the process (the default, one broker); `RedisStore` keeps it in Redis, where oth
 from __future__ import annotations
 
 import json
+from collections.abc import Mapping
 from typing import Any, Protocol
 
 import redis.asyncio as redis
 
 
 class LiveStore(Protocol):
-    async def put_car(self, elevator_id: str, view: dict[str, Any]) -> None: ...
+    async def put_cars(self, views: Mapping[str, dict[str, Any]]) -> None:
+        """Write these cars' views (by elevator id) at once."""
 
     async def car(self, elevator_id: str) -> dict[str, Any] | None: ...
 
@@ -37,8 +39,8 @@ class MemoryStore:
     def __init__(self) -> None:
         self._cars: dict[str, dict[str, Any]] = {}
 
-    async def put_car(self, elevator_id: str, view: dict[str, Any]) -> None:
-        self._cars[elevator_id] = view
+    async def put_cars(self, views: Mapping[str, dict[str, Any]]) -> None:
+        self._cars.update(views)
 
     async def car(self, elevator_id: str) -> dict[str, Any] | None:
         return self._cars.get(elevator_id)
@@ -66,8 +68,10 @@ class RedisStore:
         )
         self._cars_key = f"{prefix}:cars"
 
-    async def put_car(self, elevator_id: str, view: dict[str, Any]) -> None:
-        await self._redis.hset(self._cars_key, elevator_id, json.dumps(view))
+    async def put_cars(self, views: Mapping[str, dict[str, Any]]) -> None:
+        if views:  # one HSET of every field: one round trip, applied at once
+            fields: dict[Any, Any] = {car_id: json.dumps(v) for car_id, v in views.items()}
+            await self._redis.hset(self._cars_key, mapping=fields)
 
     async def car(self, elevator_id: str) -> dict[str, Any] | None:
         raw = await self._redis.hget(self._cars_key, elevator_id)

@@ -65,13 +65,12 @@ class LiveMirror:
         while True:
             await self._wake.wait()
             self._wake.clear()
-            while self._unwritten:
-                car_id = next(iter(self._unwritten))
-                view = self.latest[car_id]
+            while self._unwritten:  # every car changed since the last write, in one
+                views = {car_id: self.latest[car_id] for car_id in self._unwritten}
                 self._wake.set()  # if the write fails, the restarted worker tries again
-                await self._store.put_car(car_id, view.as_json())
-                if self.latest[car_id] is view:  # else a newer one came meanwhile
-                    self._unwritten.discard(car_id)
+                await self._store.put_cars({c: view.as_json() for c, view in views.items()})
+                written = [c for c, view in views.items() if self.latest[c] is view]
+                self._unwritten.difference_update(written)  # a car changed meanwhile stays
             self._wake.clear()
 
 

@@ -27,6 +27,7 @@ __all__ = ["EventStream"]
 log = logging.getLogger(__name__)
 
 BACKOFF_MAX_S = 2.0
+BATCH = 500  # events appended in one round trip, at most
 
 
 def _id(entry_id: str) -> int:
@@ -78,46 +79,70 @@ class EventStream:
                         bus.add(_event(entry_id, fields))
 
     async def append(self, subscription: Subscription) -> None:
-        """Append the subscription's events, in order, until cancelled (an arbiter's term)."""
+        """Append the subscription's events, in order, until cancelled (an arbiter's term):
+        those queued meanwhile go together, in one round trip."""
         while True:
-            await self._append(await subscription.next())
+            events = [await subscription.next()]
+            events += _queued(subscription, BATCH - 1)
+            await self._append(events)
 
     async def drain(self, subscription: Subscription) -> None:
         """Append what the subscription still holds (a term that ends)."""
-        while not subscription.queue.empty():
-            event = subscription.queue.get_nowait()
-            if event is None:  # the bus was closed (the server shuts down)
-                return
-            await self._append(event)
+        while events := _queued(subscription, BATCH):
+            await self._append(events)
 
-    async def _append(self, event: Event) -> None:
-        """A Redis error is retried with the same event, so the order holds."""
-        fields: dict[Any, Any] = {
-            "kind": event.kind,
-            "at": repr(event.at),
-            "robot": event.data.robot_id if event.kind == "ride" else "",
-            "view": view_json(event),
-        }
-        delay = 0.05
+    async def _append(self, events: list[Event]) -> None:
+        """One pipeline of XADDs, in order. A Redis error retries them all, so the order
+        holds; an event refused (an id at or below the stream's last: a later term's, or one
+        this pipeline appended before its connection broke) is logged and skipped."""
+        delay, retried = 0.05, False
         while True:
+            pipe = self._redis.pipeline(transaction=False)
+            for event in events:
+                pipe.xadd(
+                    self.key, _fields(event), id=f"{event.id}-0", maxlen=self._size,
+                    approximate=True,
+                )  # fmt: skip
             try:
-                await self._redis.xadd(
-                    self.key, fields, id=f"{event.id}-0", maxlen=self._size, approximate=True
-                )
-                return
-            except ResponseError as exc:  # an id at or below the last: a later term's
-                log.error("event %d not appended to the stream: %s", event.id, exc)
-                return
+                results = await pipe.execute(raise_on_error=False)
             except (RedisError, OSError) as exc:
                 log.warning("event stream: %s; appending again in %.2f s", exc, delay)
                 await asyncio.sleep(delay)
-                delay = min(BACKOFF_MAX_S, delay * 2)
+                delay, retried = min(BACKOFF_MAX_S, delay * 2), True
+                continue
+            for event, result in zip(events, results, strict=True):
+                if isinstance(result, ResponseError):
+                    level = logging.WARNING if retried else logging.ERROR
+                    log.log(level, "event %d not appended to the stream: %s", event.id, result)
+            return
 
     async def ping(self) -> None:
         await self._redis.ping()
 
     async def aclose(self) -> None:
         await self._redis.aclose()
+
+
+def _queued(subscription: Subscription, most: int) -> list[Event]:
+    """Up to `most` events the subscription holds now (none past the bus's close)."""
+    events: list[Event] = []
+    queue = subscription.queue
+    while len(events) < most and not queue.empty():
+        event = queue.get_nowait()
+        if event is None:  # the bus was closed: `next` raises from here on
+            queue.put_nowait(None)
+            break
+        events.append(event)
+    return events
+
+
+def _fields(event: Event) -> dict[Any, Any]:
+    return {
+        "kind": event.kind,
+        "at": repr(event.at),
+        "robot": event.data.robot_id if event.kind == "ride" else "",
+        "view": view_json(event),
+    }
 
 
 def _event(entry_id: str, fields: dict[str, str]) -> Event:

@@ -26,9 +26,14 @@ async def store(request):
 async def test_a_car_view_is_kept_and_replaced(store) -> None:
     assert await store.car("E1") is None
     assert await store.cars() == {}
-    await store.put_car("E1", {"id": "E1", "mode": "normal", "floor": {"value": "2"}})
-    await store.put_car("E2", {"id": "E2", "mode": "fire", "floor": {"value": None}})
-    await store.put_car("E1", {"id": "E1", "mode": "operator_hold", "floor": {"value": "3"}})
+    await store.put_cars(
+        {
+            "E1": {"id": "E1", "mode": "normal", "floor": {"value": "2"}},
+            "E2": {"id": "E2", "mode": "fire", "floor": {"value": None}},
+        }
+    )
+    await store.put_cars({"E1": {"id": "E1", "mode": "operator_hold", "floor": {"value": "3"}}})
+    await store.put_cars({})
     assert (await store.car("E1"))["mode"] == "operator_hold"
     assert sorted(await store.cars()) == ["E1", "E2"]
     assert (await store.cars())["E2"]["floor"] == {"value": None}
@@ -39,7 +44,7 @@ async def test_two_redis_stores_share_the_views() -> None:
     writer = RedisStore("redis://127.0.0.1:6379/0", prefix=prefix)
     reader = RedisStore("redis://127.0.0.1:6379/0", prefix=prefix)
     try:
-        await writer.put_car("E1", {"id": "E1", "health": "connected"})
+        await writer.put_cars({"E1": {"id": "E1", "health": "connected"}})
         assert await reader.car("E1") == {"id": "E1", "health": "connected"}
     finally:
         await writer.clear()
