@@ -2,8 +2,9 @@
 
 The engine adds every step's ride changes (`add`) and goes on at once: no database I/O runs
 under its lock. One writer task stores what is pending in one transaction per batch, so that
-fifty robots asking at once cost a few commits, not fifty. A request waits on the `Receipt` of
-its step: it is answered only once its change is stored, never before.
+fifty robots asking at once cost a few commits, not fifty; on PostgreSQL a batch of other rides
+is stored beside the one in flight rather than after it. A request waits on the receipt of its
+step: it is answered only once its change is stored, never before.
 
 Errors are told apart by kind:
 - transient (the connection is lost, the database is locked or down, the pool is exhausted):
@@ -12,7 +13,8 @@ Errors are told apart by kind:
   split and stored ride by ride, so that one bad ride never blocks the others; the rides that
   cannot be stored are reported (`failed`, the log, ``/readyz``) and their receipts fail.
 
-Every change is announced (`on_stored`) after it is stored, in the order the engine made it.
+Every change is announced (`on_stored`) after it is stored, in the order the engine made it
+(when the broker stops, a batch stored beside one that is not is announced without waiting).
 """
 
 from __future__ import annotations
@@ -101,6 +103,7 @@ class Outbox:
         fence: Fence | None = None,
         backoff_initial_s: float = 0.05,
         backoff_max_s: float = 2.0,
+        most_in_flight: int = 2,
     ) -> None:
         self._sessionmaker = sessionmaker
         bind = getattr(sessionmaker, "kw", {}).get("bind")
@@ -121,6 +124,9 @@ class Outbox:
         self._fence = fence  # checked in each transaction before it commits (replicas)
         self._initial, self._max = backoff_initial_s, backoff_max_s
         self._pending = _Batch()
+        self._flying: set[str] = set()  # the rides of the batches being stored
+        # batches stored at once: one statement per connection on PostgreSQL; one writer else
+        self._most_in_flight = most_in_flight if self._at_once is not None else 1
         self._wake = asyncio.Event()
         self.failed: dict[str, str] = {}  # ride id -> why it could not be stored
         # transitions the database holds per live ride: what the next save appends (a ride
@@ -154,17 +160,58 @@ class Outbox:
         return len(self._pending.rides)
 
     async def run(self) -> None:
-        """The writer: store pending batches until cancelled."""
-        while True:
-            await self._wake.wait()
-            self._wake.clear()
-            await self.flush()
+        """The writer: store pending batches until cancelled.
+
+        On PostgreSQL a batch none of whose rides is being stored starts at once, beside the
+        one being stored (at most `most_in_flight`): a request's change does not wait for the
+        statement before it to come back. Batches are still announced and answered in the
+        order they were made; a batch that holds a ride being stored waits for it."""
+        flights: list[asyncio.Task[None]] = []
+        try:
+            while True:
+                await self._wake.wait()
+                self._wake.clear()
+                for flight in [f for f in flights if f.done()]:
+                    flights.remove(flight)
+                    flight.result()  # what a flight could not handle stops the writer
+                batch = self._pending
+                if (
+                    not batch.changes
+                    or len(flights) >= self._most_in_flight
+                    or not self._flying.isdisjoint(batch.rides)
+                ):
+                    continue  # a flight that ends wakes the writer
+                self._pending = _Batch()
+                self._flying.update(batch.rides)
+                after = flights[-1] if flights else None
+                flights.append(asyncio.create_task(self._fly(batch, after)))
+        finally:  # the latest first, so that each puts its batch back in front of the later
+            for flight in reversed(flights):
+                flight.cancel()
+                await asyncio.wait([flight])
+
+    async def _fly(self, batch: _Batch, after: asyncio.Task[None] | None) -> None:
+        """Store a batch, then announce it once the batch before it (`after`) is settled."""
+        try:
+            refused = await self._store_retrying(batch)
+            try:
+                if after is not None:
+                    await asyncio.wait([after])  # never cancels the one before
+            finally:  # stored: announced even when the writer stops meanwhile
+                self._settle(batch, refused)
+        finally:
+            self._flying.difference_update(batch.rides)
+            self._wake.set()
 
     async def flush(self) -> None:
         """Store what is pending now (retrying transient errors until it is stored)."""
         batch, self._pending = self._pending, _Batch()
-        if not batch.changes:
-            return
+        if batch.changes:
+            self._settle(batch, await self._store_retrying(batch))
+
+    async def _store_retrying(self, batch: _Batch) -> dict[str, str]:
+        """`_store`, retried with a capped backoff while the errors are transient. Cancelled
+        before it is stored, the batch goes back in front of what is pending."""
         delay = self._initial
         while True:
             try:
@@ -193,7 +240,7 @@ class Outbox:
                 raise
             delay = min(self._max, delay * 2)
         self.last_error = None
-        self._settle(batch, refused)
+        return refused
 
     def _settle(self, batch: _Batch, refused: dict[str, str]) -> None:
         """Announce what was stored and answer the receipts."""

@@ -21,6 +21,8 @@ from broker.rides import service as rides
 from broker.rides.models import RideRow
 from broker.robots.models import RobotRow
 
+from .harness import wait_for
+
 
 def _ride(ride_id: str, *, robot: str = "amr-1", at: float = 1_700_000_000.0) -> Ride:
     return new_ride(
@@ -248,6 +250,50 @@ async def test_a_fenced_save_writes_nothing_and_is_retried_unacknowledged(
         writer.cancel()
         await asyncio.gather(writer, return_exceptions=True)
     assert await _stored(sessions, "f-1") is None
+
+
+@pytest.mark.postgres
+async def test_a_batch_of_other_rides_is_stored_beside_a_slow_one_and_answered_after_it(
+    sessions, empty_database_url
+) -> None:
+    """On PostgreSQL a batch none of whose rides is being stored does not wait for the
+    statement before it: it is stored at once, beside it. Its receipt and its announcement
+    still come after the earlier batch's, and a batch holding a ride being stored waits."""
+    if not empty_database_url.startswith("postgresql"):
+        pytest.skip("batches are stored side by side on PostgreSQL")
+    announced: list[tuple[str, int]] = []
+    outbox = Outbox(sessions, on_stored=lambda r: announced.append((r.id, len(r.history))))
+    outbox.remember([])
+    slow, accepted, cancelled = _lifecycle("slow-1")
+    outbox.add([slow])
+    await outbox.flush()
+    announced.clear()
+    async with sessions() as blocker:  # another transaction holds the slow ride's row
+        await blocker.execute(text("SELECT 1 FROM rides WHERE id = 'slow-1' FOR UPDATE"))
+        writer = asyncio.create_task(outbox.run())
+        try:
+            first = outbox.add([accepted])  # waits for the row lock
+            await asyncio.sleep(0.1)
+            other = outbox.add([_ride("other-1")])
+            await wait_for(lambda: _stored(sessions, "other-1"), within_s=5)
+            again = outbox.add([cancelled])  # the slow ride again: waits for the first batch
+            await asyncio.sleep(0.2)
+            assert not first.done() and not other.done() and not again.done()
+            assert announced == []  # in order: nothing before the first batch
+            stored = await _stored(sessions, "slow-1")
+            assert stored is not None and len(stored.history) == 1
+        finally:
+            await blocker.rollback()  # the first batch goes on
+        try:
+            async with asyncio.timeout(5):
+                await asyncio.gather(first, other, again)
+        finally:
+            writer.cancel()
+            await asyncio.gather(writer, return_exceptions=True)
+    assert announced == [("slow-1", 2), ("other-1", 1), ("slow-1", 3)]
+    stored = await _stored(sessions, "slow-1")
+    assert stored is not None and stored.history == cancelled.history
+    assert not outbox.failed and outbox.pending == 0
 
 
 def _sqlite_file(url: str) -> str:
