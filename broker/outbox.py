@@ -125,8 +125,11 @@ class Outbox:
         self._initial, self._max = backoff_initial_s, backoff_max_s
         self._pending = _Batch()
         self._flying: set[str] = set()  # the rides of the batches being stored
-        # batches stored at once: one statement per connection on PostgreSQL; one writer else
-        self._most_in_flight = most_in_flight if self._at_once is not None else 1
+        # batches stored at once: one statement per connection on PostgreSQL; one writer on
+        # SQLite, and for a replica's arbiter, whose fence locks the lease row FOR SHARE: two
+        # transactions sharing it make a multixact and hold the lease's renewal behind both
+        one_writer = self._at_once is None or fence is not None
+        self._most_in_flight = 1 if one_writer else most_in_flight
         self._wake = asyncio.Event()
         self.failed: dict[str, str] = {}  # ride id -> why it could not be stored
         # transitions the database holds per live ride: what the next save appends (a ride
@@ -162,10 +165,11 @@ class Outbox:
     async def run(self) -> None:
         """The writer: store pending batches until cancelled.
 
-        On PostgreSQL a batch none of whose rides is being stored starts at once, beside the
-        one being stored (at most `most_in_flight`): a request's change does not wait for the
-        statement before it to come back. Batches are still announced and answered in the
-        order they were made; a batch that holds a ride being stored waits for it."""
+        On PostgreSQL (one broker, no fence) a batch none of whose rides is being stored
+        starts at once, beside the one being stored (at most `most_in_flight`): a request's
+        change does not wait for the statement before it to come back. Batches are still
+        announced and answered in the order they were made; a batch that holds a ride being
+        stored waits for it."""
         flights: list[asyncio.Task[None]] = []
         try:
             while True:
