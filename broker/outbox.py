@@ -37,6 +37,8 @@ __all__ = ["Fence", "Fenced", "NotStored", "Outbox", "is_transient"]
 
 log = logging.getLogger(__name__)
 
+_MOST_IN_FLIGHT = 2  # batches stored side by side (PostgreSQL, one broker)
+
 
 class NotStored(Exception):
     """A change the broker could not store (yet). `transient`: it is kept and stored once the
@@ -103,7 +105,6 @@ class Outbox:
         fence: Fence | None = None,
         backoff_initial_s: float = 0.05,
         backoff_max_s: float = 2.0,
-        most_in_flight: int = 2,
     ) -> None:
         self._sessionmaker = sessionmaker
         bind = getattr(sessionmaker, "kw", {}).get("bind")
@@ -129,7 +130,7 @@ class Outbox:
         # SQLite, and for a replica's arbiter, whose fence locks the lease row FOR SHARE: two
         # transactions sharing it make a multixact and hold the lease's renewal behind both
         one_writer = self._at_once is None or fence is not None
-        self._most_in_flight = 1 if one_writer else most_in_flight
+        self._most_in_flight = 1 if one_writer else _MOST_IN_FLIGHT
         self._wake = asyncio.Event()
         self.failed: dict[str, str] = {}  # ride id -> why it could not be stored
         # transitions the database holds per live ride: what the next save appends (a ride
@@ -166,7 +167,7 @@ class Outbox:
         """The writer: store pending batches until cancelled.
 
         On PostgreSQL (one broker, no fence) a batch none of whose rides is being stored
-        starts at once, beside the one being stored (at most `most_in_flight`): a request's
+        starts at once, beside the one being stored (at most `_MOST_IN_FLIGHT`): a request's
         change does not wait for the statement before it to come back. Batches are still
         announced and answered in the order they were made; a batch that holds a ride being
         stored waits for it."""
