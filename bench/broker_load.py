@@ -28,7 +28,7 @@ memory (peak RSS) from /proc. The load runs `--duration` seconds after
 a warm-up. The last line is key=value pairs.
 
     python bench/broker_load.py [--robots 1000] [--cars 100] [--duration 60]
-        [--database postgresql|sqlite] [--replicas 1]
+        [--database postgresql|sqlite] [--replicas 1] [--router]
 
 Targets (issue 12), on a 2-core machine: zenoh request p99 at most 10 ms and event p99 at most
 20 ms at 1,000 robots. For scale: Open-RMF's lift supervisor re-publishes a lift's state once a
@@ -66,6 +66,7 @@ from elevator_adapters.emulator.runner import Emulator
 from robot_agent.link import BrokerError, BrokerLink, LinkError
 from site_model import keys, load_site
 
+ROOT = Path(__file__).resolve().parents[1]
 SITE_NAME = "tower"
 
 
@@ -293,11 +294,16 @@ class ProcStat:
 
 @contextlib.asynccontextmanager
 async def brokers(
-    site_file: Path, database_url: str, replicas: int, folder: Path
+    site_file: Path, database_url: str, replicas: int, folder: Path, *, router: bool
 ) -> AsyncIterator[tuple[list[subprocess.Popen[bytes]], list[str], str, str]]:
-    """`replicas` broker processes; yields them, their REST URLs, the zenoh endpoint (the
-    first's: the others connect to it, and only the arbiter answers queries) and an admin
-    token. Several replicas run as docs/deploy.md says: PostgreSQL, Redis, one arbiter."""
+    """`replicas` broker processes; yields them (with `router`, the router's last), their
+    REST URLs, the robots' zenoh endpoint and an admin token. Several replicas run as
+    docs/deploy.md says: PostgreSQL, Redis, one arbiter. They start one after the other, each
+    once the one before is ready, so the first is the arbiter (only it answers queries).
+    The robots' endpoint is the first broker's (the others connect to it), or with `router`
+    a zenoh router's (`elevator-broker zenoh-router`, deploy/zenoh/router.json5 on plain TCP)
+    that every broker connects to as a client, as in docker-compose.yml: a query goes through
+    the router to the arbiter and back."""
     env = {**os.environ, "BROKER_LEASES__TTL_S": "30", "BROKER_EMULATOR__PEOPLE_RATE": "0"}
     run_cli("migrate", "--database-url", database_url, env=env)
     admin = run_cli(
@@ -307,28 +313,41 @@ async def brokers(
     if replicas > 1:  # one arbiter by a lease in PostgreSQL, events through Redis
         env |= {"BROKER_LIVE__REDIS_URL": "redis://127.0.0.1:6379/0",
                 "BROKER_LIVE__REDIS_PREFIX": f"bench-{os.getpid()}-{time.time_ns()}"}  # fmt: skip
-    processes, urls, endpoints = [], [], []
+    processes: list[subprocess.Popen[bytes]] = []
+    urls: list[str] = []
+    endpoints: list[str] = []
+    routed: subprocess.Popen[bytes] | None = None
     try:
-        for n in range(replicas):
-            port, endpoint = free_port(), f"tcp/127.0.0.1:{free_port()}"
-            replica_env = {**env, "BROKER_ZENOH__LISTEN": json.dumps([endpoint])}
-            if replicas > 1:
-                url = f"http://127.0.0.1:{port}"
-                replica_env |= {"BROKER_REPLICA__ENABLED": "true", "BROKER_REPLICA__ID": f"r{n}",
-                                "BROKER_REPLICA__ADVERTISE_URL": url}  # fmt: skip
-            if endpoints:
-                replica_env["BROKER_ZENOH__CONNECT"] = json.dumps(endpoints[:1])
-            log = (folder / f"broker-{n}.log").open("w")
-            process = subprocess.Popen(  # noqa: ASYNC220  (started once, before any load)
-                [sys.executable, "-m", "broker.cli", "serve", "--site", str(site_file),
-                 "--database-url", database_url, "--port", str(port)],
-                env=replica_env, stdout=subprocess.DEVNULL, stderr=log,
+        if router:
+            endpoints.append(f"tcp/127.0.0.1:{free_port()}")
+            routed = subprocess.Popen(  # noqa: ASYNC220  (started once, before any load)
+                [sys.executable, "-m", "broker.cli", "zenoh-router", "--config",
+                 str(ROOT / "deploy/zenoh/router.json5"),
+                 "--set", f"listen/endpoints={json.dumps(endpoints)}"],
+                stdout=subprocess.DEVNULL, stderr=(folder / "router.log").open("w"),
             )  # fmt: skip
-            processes.append(process)
-            urls.append(f"http://127.0.0.1:{port}")
-            endpoints.append(endpoint)
+            env |= {"BROKER_ZENOH__MODE": "client", "BROKER_ZENOH__CONNECT": json.dumps(endpoints)}
         async with httpx.AsyncClient(timeout=5.0) as client:
-            for url in urls:
+            for n in range(replicas):
+                port, endpoint = free_port(), f"tcp/127.0.0.1:{free_port()}"
+                url = f"http://127.0.0.1:{port}"
+                replica_env = dict(env)
+                if not router:
+                    replica_env["BROKER_ZENOH__LISTEN"] = json.dumps([endpoint])
+                    if endpoints:
+                        replica_env["BROKER_ZENOH__CONNECT"] = json.dumps(endpoints[:1])
+                    endpoints.append(endpoint)
+                if replicas > 1:
+                    replica_env |= {"BROKER_REPLICA__ENABLED": "true",
+                                    "BROKER_REPLICA__ID": f"r{n}",
+                                    "BROKER_REPLICA__ADVERTISE_URL": url}  # fmt: skip
+                processes.append(subprocess.Popen(  # noqa: ASYNC220  (before any load)
+                    [sys.executable, "-m", "broker.cli", "serve", "--site", str(site_file),
+                     "--database-url", database_url, "--port", str(port)],
+                    env=replica_env, stdout=subprocess.DEVNULL,
+                    stderr=(folder / f"broker-{n}.log").open("w"),
+                ))  # fmt: skip
+                urls.append(url)
                 for _ in range(600):
                     with contextlib.suppress(httpx.HTTPError):
                         if (await client.get(f"{url}/readyz")).status_code == 200:
@@ -336,11 +355,11 @@ async def brokers(
                     await asyncio.sleep(0.1)
                 else:
                     raise RuntimeError(f"the broker at {url} did not become ready (see {folder})")
-        yield processes, urls, endpoints[0], admin
+        yield processes + ([routed] if routed else []), urls, endpoints[0], admin
     finally:
-        for process in processes:
+        for process in processes + ([routed] if routed else []):
             process.terminate()
-        for process in processes:
+        for process in processes + ([routed] if routed else []):
             try:
                 process.wait(timeout=30)
             except subprocess.TimeoutExpired:
@@ -420,7 +439,9 @@ async def main(options: argparse.Namespace) -> dict[str, Any]:
             database_url = await _create_postgres(options.postgres_admin)
         else:
             database_url = f"sqlite+aiosqlite:///{folder}/broker.db"
-        async with brokers(site_file, database_url, options.replicas, folder) as (
+        async with brokers(
+            site_file, database_url, options.replicas, folder, router=options.router
+        ) as (
             processes, urls, endpoint, admin,
         ):  # fmt: skip
             fleet = await register(urls[0], admin, options.robots)
@@ -504,7 +525,9 @@ def report(
         f"\n### {options.robots} robots ({options.robots // 2} over zenoh on "
         f"{options.sessions} sessions, {options.robots - options.robots // 2} over REST), "
         f"{options.cars} cars x {options.floors} floors, {options.replicas} broker "
-        f"replica(s) on {options.database}; {wall:.0f} s measured\n"
+        f"replica(s) on {options.database}, zenoh "
+        f"{'through a router' if options.router else 'to the arbiter directly'}; "
+        f"{wall:.0f} s measured\n"
     )
     print("| traffic | count | per s | p50 ms | p99 ms | max ms |")
     print("|---|---|---|---|---|---|")
@@ -524,7 +547,11 @@ def report(
     print(f"\n- errors: {errors}")
     print(f"- rides over zenoh: {figures.rides_started} started, {figures.rides_done} completed")
     for n, (c, r) in enumerate(zip(cpu, rss, strict=True)):
-        print(f"- broker {n}: CPU {100 * c:.0f} % of one core, peak RSS {r:.0f} MB")
+        if n == options.replicas:
+            name = "zenoh router (the robots' and the brokers' zenoh endpoint)"
+        else:
+            name = f"broker {n}" + (" (the arbiter)" if n == 0 and options.replicas > 1 else "")
+        print(f"- {name}: CPU {100 * c:.0f} % of one core, peak RSS {r:.0f} MB")
     print(
         f"- this process (robots and emulated cars): CPU {100 * own_cpu:.0f} % of one core; "
         f"its event loop late by p50 {_pct(figures.lag_ms, 0.5):.1f} ms, p99 "
@@ -538,6 +565,7 @@ def report(
         "cars": options.cars,
         "replicas": options.replicas,
         "database": options.database,
+        "zenoh_via": "router" if options.router else "broker",
         "zenoh_p50_ms": round(_pct(queries, 0.5), 2),
         "zenoh_p99_ms": round(_pct(queries, 0.99), 2),
         "zenoh_request_p99_ms": round(_pct(figures.wire_ms["request"], 0.99), 2),
@@ -549,8 +577,8 @@ def report(
         "errors": sum(figures.errors.values()),
         "rides_completed": figures.rides_done,
         "client_lag_p99_ms": round(_pct(figures.lag_ms, 0.99), 2),
-        "broker_cpu": round(sum(cpu), 2),
-        "broker_rss_mb": round(max(rss)),
+        "broker_cpu": round(sum(cpu[: options.replicas]), 2),
+        "broker_rss_mb": round(max(rss[: options.replicas])),
     }
     print(" ".join(f"{k}={v}" for k, v in summary.items()))
     return summary
@@ -569,6 +597,10 @@ def parse(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--database", choices=("postgresql", "sqlite"), default="postgresql")
     parser.add_argument("--postgres-admin", default="postgresql://postgres@127.0.0.1:5432/postgres")
     parser.add_argument("--replicas", type=int, default=1)
+    parser.add_argument(
+        "--router", action="store_true",
+        help="robots and brokers meet at a zenoh router process (docker-compose.yml's topology)",
+    )  # fmt: skip
     parser.add_argument("--seed", type=int, default=1)
     return parser.parse_args(argv)
 
