@@ -268,7 +268,10 @@ async def scenarios(url: str, admin: str) -> dict[str, Run]:
     return runs
 
 
-async def _create_postgres(admin_url: str) -> str:
+@contextlib.asynccontextmanager
+async def postgres_database(admin_url: str) -> AsyncIterator[str]:
+    """A new, empty database on the server of `admin_url` (its URL for the broker), dropped
+    afterwards."""
     import asyncpg
 
     name = f"bench_{uuid.uuid4().hex[:10]}"
@@ -278,7 +281,14 @@ async def _create_postgres(admin_url: str) -> str:
     finally:
         await connection.close()
     host = admin_url.split("://", 1)[1].rsplit("/", 1)[0]
-    return f"postgresql+asyncpg://{host}/{name}"
+    try:
+        yield f"postgresql+asyncpg://{host}/{name}"
+    finally:
+        connection = await asyncpg.connect(admin_url)
+        try:
+            await connection.execute(f'DROP DATABASE IF EXISTS "{name}" WITH (FORCE)')
+        finally:
+            await connection.close()
 
 
 async def main() -> None:
@@ -289,11 +299,13 @@ async def main() -> None:
     results: dict[str, dict[str, Run]] = {}
     with tempfile.TemporaryDirectory() as folder:
         for backend in args.backends.split(","):
-            if backend == "sqlite":
-                url = f"sqlite+aiosqlite:///{folder}/bench.db"
-            else:
-                url = await _create_postgres(args.postgres_admin)
-            async with served(url, Path(folder) / f"serve-{backend}.log") as (broker, admin):
+            async with contextlib.AsyncExitStack() as stack:
+                if backend == "sqlite":
+                    url = f"sqlite+aiosqlite:///{folder}/bench.db"
+                else:
+                    url = await stack.enter_async_context(postgres_database(args.postgres_admin))
+                log = Path(folder) / f"serve-{backend}.log"
+                broker, admin = await stack.enter_async_context(served(url, log))
                 results[backend] = await scenarios(broker, admin)
     backends = list(results)
     header = " | ".join(f"{b} p50 ms | {b} p99 ms | {b} 5xx | {b} statuses" for b in backends)

@@ -58,15 +58,17 @@ if __package__ in (None, ""):  # run as a script: python bench/broker_load.py
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import httpx
+import redis
 import yaml
 import zenoh
 
-from bench.api_load import _create_postgres, free_port, run_cli
+from bench.api_load import free_port, postgres_database, run_cli
 from elevator_adapters.emulator.runner import Emulator
 from robot_agent.link import BrokerError, BrokerLink, LinkError
 from site_model import keys, load_site
 
 ROOT = Path(__file__).resolve().parents[1]
+REDIS_URL = "redis://127.0.0.1:6379/0"
 SITE_NAME = "tower"
 
 
@@ -274,6 +276,21 @@ async def heartbeats(robot: Timed, period_s: float, stop: asyncio.Event) -> None
         await asyncio.sleep(period_s)
 
 
+async def reachable(robots: list[Timed], within_s: float = 30.0) -> None:
+    """Until each robot's heartbeat is answered: a session just opened through a router may
+    not know the broker's queryable yet (its first query gets no reply)."""
+    deadline = time.monotonic() + within_s
+    for robot in robots:
+        while True:
+            try:
+                await robot.link.heartbeat()
+                break
+            except LinkError:
+                if time.monotonic() > deadline:
+                    raise
+                await asyncio.sleep(0.1)
+
+
 class ProcStat:
     """A process's CPU time and peak resident memory, from /proc."""
 
@@ -310,9 +327,10 @@ async def brokers(
         "token", "create", "--operator", "bench", "--role", "admin",
         "--database-url", database_url, env=env,
     )  # fmt: skip
+    prefix = f"bench-{os.getpid()}-{time.time_ns()}"
     if replicas > 1:  # one arbiter by a lease in PostgreSQL, events through Redis
-        env |= {"BROKER_LIVE__REDIS_URL": "redis://127.0.0.1:6379/0",
-                "BROKER_LIVE__REDIS_PREFIX": f"bench-{os.getpid()}-{time.time_ns()}"}  # fmt: skip
+        env |= {"BROKER_LIVE__REDIS_URL": REDIS_URL, "BROKER_LIVE__REDIS_PREFIX": prefix}
+    logs = contextlib.ExitStack()
     processes: list[subprocess.Popen[bytes]] = []
     urls: list[str] = []
     endpoints: list[str] = []
@@ -324,7 +342,8 @@ async def brokers(
                 [sys.executable, "-m", "broker.cli", "zenoh-router", "--config",
                  str(ROOT / "deploy/zenoh/router.json5"),
                  "--set", f"listen/endpoints={json.dumps(endpoints)}"],
-                stdout=subprocess.DEVNULL, stderr=(folder / "router.log").open("w"),
+                stdout=subprocess.DEVNULL,
+                stderr=logs.enter_context((folder / "router.log").open("w")),
             )  # fmt: skip
             env |= {"BROKER_ZENOH__MODE": "client", "BROKER_ZENOH__CONNECT": json.dumps(endpoints)}
         async with httpx.AsyncClient(timeout=5.0) as client:
@@ -345,7 +364,7 @@ async def brokers(
                     [sys.executable, "-m", "broker.cli", "serve", "--site", str(site_file),
                      "--database-url", database_url, "--port", str(port)],
                     env=replica_env, stdout=subprocess.DEVNULL,
-                    stderr=(folder / f"broker-{n}.log").open("w"),
+                    stderr=logs.enter_context((folder / f"broker-{n}.log").open("w")),
                 ))  # fmt: skip
                 urls.append(url)
                 for _ in range(600):
@@ -364,6 +383,12 @@ async def brokers(
                 process.wait(timeout=30)
             except subprocess.TimeoutExpired:
                 process.kill()
+        logs.close()
+        if replicas > 1:  # the live views and the event stream of this run
+            with redis.Redis.from_url(REDIS_URL) as client:
+                keys = list(client.scan_iter(f"{prefix}:*"))
+                if keys:
+                    client.delete(*keys)
 
 
 async def register(url: str, admin: str, robots: int) -> list[tuple[str, str]]:
@@ -435,11 +460,12 @@ async def main(options: argparse.Namespace) -> dict[str, Any]:
         for spec in bound["elevators"]:
             spec["adapter"]["port"] = emulator.port(spec["id"])
         site_file.write_text(yaml.safe_dump(bound))
-        if options.database == "postgresql":
-            database_url = await _create_postgres(options.postgres_admin)
-        else:
-            database_url = f"sqlite+aiosqlite:///{folder}/broker.db"
-        async with brokers(
+        database: contextlib.AbstractAsyncContextManager[str] = (
+            postgres_database(options.postgres_admin)
+            if options.database == "postgresql"
+            else contextlib.nullcontext(f"sqlite+aiosqlite:///{folder}/broker.db")
+        )
+        async with database as database_url, brokers(
             site_file, database_url, options.replicas, folder, router=options.router
         ) as (
             processes, urls, endpoint, admin,
@@ -466,6 +492,7 @@ async def main(options: argparse.Namespace) -> dict[str, Any]:
                       figures, measuring)
                 for i, (robot_id, token) in enumerate(fleet)
             ]  # fmt: skip
+            await reachable(robots[: len(sessions)])
             stop = asyncio.Event()
             floors = [str(f) for f in range(options.floors)]
             background = [
