@@ -13,13 +13,14 @@ reader that was waiting for that first event is not told of a gap (its position 
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import logging
 from typing import Any
 
 import redis.asyncio as redis
 from redis.exceptions import RedisError, ResponseError
 
-from broker.events import Event, EventBus, Rendered, Subscription
+from broker.events import BusClosed, Event, EventBus, Rendered, Subscription
 from broker.stream import view_json
 
 __all__ = ["EventStream"]
@@ -79,12 +80,14 @@ class EventStream:
                         bus.add(_event(entry_id, fields))
 
     async def append(self, subscription: Subscription) -> None:
-        """Append the subscription's events, in order, until cancelled (an arbiter's term):
-        those queued meanwhile go together, in one round trip."""
-        while True:
-            events = [await subscription.next()]
-            events += _queued(subscription, BATCH - 1)
-            await self._append(events)
+        """Append the subscription's events, in order, until cancelled (an arbiter's term)
+        or the bus closes (the broker stops; `drain` appends what is left): those queued
+        meanwhile go together, in one round trip."""
+        with contextlib.suppress(BusClosed):
+            while True:
+                events = [await subscription.next()]
+                events += _queued(subscription, BATCH - 1)
+                await self._append(events)
 
     async def drain(self, subscription: Subscription) -> None:
         """Append what the subscription still holds (a term that ends)."""
