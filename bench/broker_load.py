@@ -19,8 +19,10 @@ the broker cannot tell them from one session each, and one process cannot hold a
 
 Measured: the round trip of every zenoh query (`zenoh_p50_ms`, `zenoh_p99_ms`, by kind too),
 from the query sent to its reply reaching the robot's zenoh session (stamped on zenoh's thread,
-as a robot in its own process would see it; `zenoh_loop_p99_ms` adds how late the one event
-loop of this process's thousand robots was to take the reply), and of every REST request;
+as a robot in its own process would see it, with this process's switch interval at
+`--switch-interval-ms` so that the thread waits less for the interpreter's lock;
+`zenoh_loop_p99_ms` adds how late the one event loop of this process's thousand robots was
+to take the reply), and of every REST request;
 the event latency, from the moment an emulated device sends a changed state (`EVENT` on its
 TCP link) to the moment a robot's session receives the broker's `elevators/<id>` publication
 showing it (`event_p99_ms`); queries per second; the broker's CPU (share of one core) and
@@ -28,7 +30,7 @@ memory (peak RSS) from /proc. The load runs `--duration` seconds after
 a warm-up. The last line is key=value pairs.
 
     python bench/broker_load.py [--robots 1000] [--cars 100] [--duration 60]
-        [--database postgresql|sqlite] [--replicas 1] [--router]
+        [--database postgresql|sqlite] [--replicas 1] [--router] [--switch-interval-ms 0.5]
 
 Targets (issue 12), on a 2-core machine: zenoh request p99 at most 10 ms and event p99 at most
 20 ms at 1,000 robots. For scale: Open-RMF's lift supervisor re-publishes a lift's state once a
@@ -446,6 +448,19 @@ async def rest_rides(
 
 
 async def main(options: argparse.Namespace) -> dict[str, Any]:
+    # A reply is stamped on the zenoh thread that takes it, once that thread holds the
+    # interpreter's lock, which the thousand robots' loop holds about half the time: with
+    # Python's 5 ms switch interval that wait is in the figures, which a robot in its own
+    # process would not see (p99 1 to 1.5 ms more, measured). The broker keeps the default.
+    previous = sys.getswitchinterval()
+    sys.setswitchinterval(options.switch_interval_ms / 1000)
+    try:
+        return await measure(options)
+    finally:
+        sys.setswitchinterval(previous)
+
+
+async def measure(options: argparse.Namespace) -> dict[str, Any]:
     rng = random.Random(options.seed)
     folder = Path(tempfile.mkdtemp(prefix="bench-broker-load-"))
     template = folder / "template.yaml"
@@ -505,7 +520,7 @@ async def main(options: argparse.Namespace) -> dict[str, Any]:
                 idle = list(riders)
                 while not stop.is_set():
                     await asyncio.sleep(rng.expovariate(options.ride_rate))
-                    if not idle:
+                    if not idle or stop.is_set():  # none after the load (the brokers stop)
                         continue
                     robot = idle.pop(rng.randrange(len(idle)))
                     task = asyncio.create_task(robot_rides(robot, floors, rng, stop, figures))
@@ -629,6 +644,10 @@ def parse(argv: list[str] | None = None) -> argparse.Namespace:
         help="robots and brokers meet at a zenoh router process (docker-compose.yml's topology)",
     )  # fmt: skip
     parser.add_argument("--seed", type=int, default=1)
+    parser.add_argument(
+        "--switch-interval-ms", type=float, default=0.5,
+        help="this process's sys.setswitchinterval (Python's default is 5 ms)",
+    )  # fmt: skip
     return parser.parse_args(argv)
 
 

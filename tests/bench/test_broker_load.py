@@ -3,6 +3,8 @@ two replicas on PostgreSQL and Redis (the real processes; a few seconds of load)
 
 from __future__ import annotations
 
+import sys
+
 import pytest
 
 from bench import broker_load
@@ -16,7 +18,9 @@ async def test_a_small_fleet_through_a_router_to_two_replicas(
         "--heartbeat-s", "0.5", "--warmup", "2", "--duration", "4",
         "--replicas", "2", "--router",
     ])  # fmt: skip
+    switch = sys.getswitchinterval()
     summary = await broker_load.main(options)
+    assert sys.getswitchinterval() == switch  # the load generator's own, restored
     out = capsys.readouterr().out
     assert summary["errors"] == 0, out
     assert (summary["robots"], summary["cars"], summary["replicas"]) == (40, 4, 2)
