@@ -278,21 +278,6 @@ async def heartbeats(robot: Timed, period_s: float, stop: asyncio.Event) -> None
         await asyncio.sleep(period_s)
 
 
-async def reachable(robots: list[Timed], within_s: float = 30.0) -> None:
-    """Until each robot's heartbeat is answered: a session just opened through a router may
-    not know the broker's queryable yet (its first query gets no reply)."""
-    deadline = time.monotonic() + within_s
-    for robot in robots:
-        while True:
-            try:
-                await robot.link.heartbeat()
-                break
-            except LinkError:
-                if time.monotonic() > deadline:
-                    raise
-                await asyncio.sleep(0.1)
-
-
 class ProcStat:
     """A process's CPU time and peak resident memory, from /proc."""
 
@@ -315,7 +300,7 @@ class ProcStat:
 async def brokers(
     site_file: Path, database_url: str, replicas: int, folder: Path, *, router: bool
 ) -> AsyncIterator[tuple[list[subprocess.Popen[bytes]], list[str], str, str]]:
-    """`replicas` broker processes; yields them (with `router`, the router's last), their
+    """`replicas` broker processes; yields them (and the router, last), their
     REST URLs, the robots' zenoh endpoint and an admin token. Several replicas run as
     docs/deploy.md says: PostgreSQL, Redis, one arbiter. They start one after the other, each
     once the one before is ready, so the first is the arbiter (only it answers queries).
@@ -336,17 +321,17 @@ async def brokers(
     processes: list[subprocess.Popen[bytes]] = []
     urls: list[str] = []
     endpoints: list[str] = []
-    routed: subprocess.Popen[bytes] | None = None
+    routers: list[subprocess.Popen[bytes]] = []
     try:
         if router:
             endpoints.append(f"tcp/127.0.0.1:{free_port()}")
-            routed = subprocess.Popen(  # noqa: ASYNC220  (started once, before any load)
+            routers.append(subprocess.Popen(  # noqa: ASYNC220  (started once, before any load)
                 [sys.executable, "-m", "broker.cli", "zenoh-router", "--config",
                  str(ROOT / "deploy/zenoh/router.json5"),
                  "--set", f"listen/endpoints={json.dumps(endpoints)}"],
                 stdout=subprocess.DEVNULL,
                 stderr=logs.enter_context((folder / "router.log").open("w")),
-            )  # fmt: skip
+            ))  # fmt: skip
             env |= {"BROKER_ZENOH__MODE": "client", "BROKER_ZENOH__CONNECT": json.dumps(endpoints)}
         async with httpx.AsyncClient(timeout=5.0) as client:
             for n in range(replicas):
@@ -376,11 +361,12 @@ async def brokers(
                     await asyncio.sleep(0.1)
                 else:
                     raise RuntimeError(f"the broker at {url} did not become ready (see {folder})")
-        yield processes + ([routed] if routed else []), urls, endpoints[0], admin
+        yield [*processes, *routers], urls, endpoints[0], admin
     finally:
-        for process in processes + ([routed] if routed else []):
+        started = [*processes, *routers]
+        for process in started:
             process.terminate()
-        for process in processes + ([routed] if routed else []):
+        for process in started:
             try:
                 process.wait(timeout=30)
             except subprocess.TimeoutExpired:
@@ -507,7 +493,6 @@ async def measure(options: argparse.Namespace) -> dict[str, Any]:
                       figures, measuring)
                 for i, (robot_id, token) in enumerate(fleet)
             ]  # fmt: skip
-            await reachable(robots[: len(sessions)])
             stop = asyncio.Event()
             floors = [str(f) for f in range(options.floors)]
             background = [
