@@ -296,7 +296,6 @@ class Engine:
         Returns its value, the rides it changed (wall time) and the outbox's receipt."""
         async with self._lock:
             value, effects = fn(self.clock.now())
-            self._models.note(self.dispatcher.cars)  # wakes the saver if a model changed
             changed: list[Ride] = []
             cars: dict[str, None] = {}
             for effect in effects:
@@ -312,6 +311,8 @@ class Engine:
                         if queue is not None:
                             queue.put_nowait(effect)
                         cars[effect.elevator_id] = None
+            # wakes the saver if a model changed (only in a step that changes its car)
+            self._models.note({c: self.dispatcher.cars[c] for c in cars})
             views = [self._snapshot(car_id) for car_id in cars]
             receipt = self.outbox.add(changed)
         for view in views:

@@ -77,8 +77,10 @@ class LiveMirror:
 class ModelSaver:
     """The cars' learnt models, saved when their estimator's `version` changed.
 
-    `note(cars)` runs after every engine step, under its lock: it only compares version
-    counters and, for a car whose model changed, takes a copy of it (plain data). `run` writes
+    `note(cars)` runs after every engine step, under its lock, with the cars the step changed
+    (a model changes only with its car, `stops.at_floor`; the first step, the restore, names
+    every car, so the versions it started with are known): it only compares version counters
+    and, for a car whose model changed, takes a copy of it (plain data). `run` writes
     the copies at most every `every_s` seconds, outside the lock; a failed write keeps them
     and raises, and the supervisor restarts the worker with backoff: rides never wait for it.
     """

@@ -108,7 +108,9 @@ def door_opened(t: Turn, car: Car) -> None:
 
 
 def at_floor(t: Turn, car: Car, floor: str) -> None:
-    """The car is verified at `floor` with its door opening."""
+    """The car is verified at `floor` with its door opening (the one place a car's floor
+    model changes: the shell saves the models of the cars a step changed)."""
+    t.car_changed(car)
     car.door = DoorState.opening
     car.asked.discard(floor)
     if car.trip_from is not None and car.trip_closed_at is not None:
