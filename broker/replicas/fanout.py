@@ -1,5 +1,9 @@
 """Every replica sees every event: the arbiter appends its bus's events to one Redis stream,
-each replica's readers' bus is fed from it.
+each replica's readers' bus is fed from it: a standby's by reading the stream (`feed`), the
+arbiter's by its own appends (`append`: each event once Redis took it), so that it does not
+read back what it wrote. `begin_term` stops the reading and catches the readers' bus up with
+the stream before the term's first append; `end_term` lets the reading go on from there. The
+readers' bus thus holds the stream's events, in the stream's order, on every replica.
 
 The stream ``<prefix>:events`` holds entries ``<event id>-0`` (so the stream's order is the
 ids' order and the ids are the same on every replica) with the fields ``kind``, ``at``,
@@ -42,6 +46,8 @@ class EventStream:
         )
         self.key = f"{prefix}:events"
         self._size = size
+        self._reading = asyncio.Event()  # cleared while this process's term appends
+        self._reading.set()
 
     async def next_id(self) -> int | None:
         """The id after the stream's last entry; None if the stream is empty."""
@@ -61,40 +67,68 @@ class EventStream:
         return bus
 
     async def feed(self, bus: EventBus) -> None:
-        """Add the stream's new entries to `bus`, until cancelled (Redis errors: retried)."""
-        position = f"{bus.last_id}-0"
+        """Add the stream's new entries to `bus`, until cancelled (Redis errors: retried), but
+        not during a term of this process (`begin_term`, `end_term`)."""
         delay = 0.05
         while True:
+            await self._reading.wait()
             try:
-                answer: Any = await self._redis.xread({self.key: position}, count=500, block=1000)
+                await self._read(bus, block_ms=1000)
             except (RedisError, OSError) as exc:
                 log.warning("event stream: %s; reading again in %.2f s", exc, delay)
                 await asyncio.sleep(delay)
                 delay = min(BACKOFF_MAX_S, delay * 2)
                 continue
             delay = 0.05
-            for _, entries in answer:
-                for entry_id, fields in entries:
-                    position = entry_id
-                    if _id(entry_id) > bus.last_id:
-                        bus.add(_event(entry_id, fields))
 
-    async def append(self, subscription: Subscription) -> None:
+    async def begin_term(self, readers: EventBus) -> int | None:
+        """Before a term appends: stop `feed`, add what the stream holds after `readers`'s
+        last event to it, and return the id the term's events start at (None: the stream is
+        empty). A feed's read still in flight adds nothing twice and leaves no gap: every
+        read starts at or before the bus's last event and `add` takes only later ids."""
+        self._reading.clear()
+        try:
+            while await self._read(readers, block_ms=None) == BATCH:
+                pass
+            return await self.next_id()
+        except BaseException:
+            self._reading.set()
+            raise
+
+    def end_term(self) -> None:
+        """The term's appends are over: `feed` reads on from the readers' bus's last event."""
+        self._reading.set()
+
+    async def _read(self, bus: EventBus, *, block_ms: int | None) -> int:
+        """One XREAD after the bus's last event (blocking up to `block_ms`): its entries
+        added to the bus; how many it returned."""
+        answer: Any = await self._redis.xread(
+            {self.key: f"{bus.last_id}-0"}, count=BATCH, block=block_ms
+        )
+        read = 0
+        for _, entries in answer:
+            read += len(entries)
+            for entry_id, fields in entries:
+                if _id(entry_id) > bus.last_id:
+                    bus.add(_event(entry_id, fields))
+        return read
+
+    async def append(self, subscription: Subscription, readers: EventBus) -> None:
         """Append the subscription's events, in order, until cancelled (an arbiter's term)
         or the bus closes (the broker stops; `drain` appends what is left): those queued
-        meanwhile go together, in one round trip."""
+        meanwhile go together, in one round trip. Each one Redis took is added to `readers`."""
         with contextlib.suppress(BusClosed):
             while True:
                 events = [await subscription.next()]
                 events += _queued(subscription, BATCH - 1)
-                await self._append(events)
+                await self._append(events, readers)
 
-    async def drain(self, subscription: Subscription) -> None:
+    async def drain(self, subscription: Subscription, readers: EventBus) -> None:
         """Append what the subscription still holds (a term that ends)."""
         while events := _queued(subscription, BATCH):
-            await self._append(events)
+            await self._append(events, readers)
 
-    async def _append(self, events: list[Event]) -> None:
+    async def _append(self, events: list[Event], readers: EventBus) -> None:
         """One pipeline of XADDs, in order. A Redis error retries them all, so the order
         holds; an event refused (an id at or below the stream's last: a later term's, or one
         this pipeline appended before its connection broke) is logged and skipped."""
@@ -117,6 +151,8 @@ class EventStream:
                 if isinstance(result, ResponseError):
                     level = logging.WARNING if retried else logging.ERROR
                     log.log(level, "event %d not appended to the stream: %s", event.id, result)
+                elif event.id > readers.last_id:
+                    readers.add(event)
             return
 
     async def ping(self) -> None:

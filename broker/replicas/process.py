@@ -55,7 +55,7 @@ async def replica_process(
         db, name=app.state.site.name, me=options.id, url=options.advertise_url,
         ttl_s=options.lease_ttl_s,
     )  # fmt: skip
-    app.state.readers_bus = await stream.readers_bus(
+    readers = app.state.readers_bus = await stream.readers_bus(
         queue_size=events.queue_size, replay_size=events.replay_size
     )
     app.state.engine = app.state.bus = app.state.driving = None
@@ -79,20 +79,23 @@ async def replica_process(
             await cancel_and_wait(self._appending)
             with contextlib.suppress(TimeoutError):
                 async with asyncio.timeout(DRAIN_S):
-                    await stream.drain(self._events)
+                    await stream.drain(self._events, readers)
             await self._stack.aclose()
 
     async def start_term(epoch: int) -> Term:
-        bus = EventBus(
-            queue_size=events.queue_size,
-            replay_size=events.replay_size,
-            epoch=await stream.next_id(),
-            render=render,
-        )
         stack = contextlib.AsyncExitStack()
+        stack.callback(stream.end_term)  # (the last to run)
         try:
+            bus = EventBus(
+                queue_size=events.queue_size,
+                replay_size=events.replay_size,
+                epoch=await stream.begin_term(readers),
+                render=render,
+            )
             subscription = await stack.enter_async_context(bus.subscribe())
-            appending = asyncio.create_task(stream.append(subscription), name="stream-append")
+            appending = asyncio.create_task(
+                stream.append(subscription, readers), name="stream-append"
+            )
             stack.push_async_callback(cancel_and_wait, appending)
             driving = await drive(bus, lease.fence(epoch))
         except BaseException:
@@ -105,7 +108,7 @@ async def replica_process(
     app.state.replica = replica
     tasks = Supervisor()
     tasks.spawn("token-usage", app.state.authenticator.run)
-    tasks.spawn("event-feed", partial(stream.feed, app.state.readers_bus))
+    tasks.spawn("event-feed", partial(stream.feed, readers))
     tasks.spawn("replica", replica.run)
     app.state.tasks = tasks
     try:
