@@ -37,7 +37,7 @@ __all__ = ["Fence", "Fenced", "NotStored", "Outbox", "is_transient"]
 
 log = logging.getLogger(__name__)
 
-_MOST_IN_FLIGHT = 2  # batches stored side by side (PostgreSQL, one broker)
+_MOST_IN_FLIGHT = 2  # batches stored side by side (PostgreSQL)
 
 
 class NotStored(Exception):
@@ -126,11 +126,10 @@ class Outbox:
         self._initial, self._max = backoff_initial_s, backoff_max_s
         self._pending = _Batch()
         self._flying: set[str] = set()  # the rides of the batches being stored
-        # batches stored at once: one statement per connection on PostgreSQL; one writer on
-        # SQLite, and for a replica's arbiter, whose fence locks the lease row FOR SHARE: two
-        # transactions sharing it make a multixact and hold the lease's renewal behind both
-        one_writer = self._at_once is None or fence is not None
-        self._most_in_flight = 1 if one_writer else _MOST_IN_FLIGHT
+        # batches stored at once: one statement per connection on PostgreSQL (a replica's
+        # arbiter too: its fence is a shared advisory lock, `broker.replicas.lease`); one
+        # writer on SQLite
+        self._most_in_flight = 1 if self._at_once is None else _MOST_IN_FLIGHT
         self._wake = asyncio.Event()
         self.failed: dict[str, str] = {}  # ride id -> why it could not be stored
         # transitions the database holds per live ride: what the next save appends (a ride
@@ -166,7 +165,7 @@ class Outbox:
     async def run(self) -> None:
         """The writer: store pending batches until cancelled.
 
-        On PostgreSQL (one broker, no fence) a batch none of whose rides is being stored
+        On PostgreSQL a batch none of whose rides is being stored
         starts at once, beside the one being stored (at most `_MOST_IN_FLIGHT`): a request's
         change does not wait for the statement before it to come back. Batches are still
         announced and answered in the order they were made; a batch that holds a ride being

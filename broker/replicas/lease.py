@@ -4,8 +4,13 @@ Every statement compares ``expires_at`` with PostgreSQL's ``clock_timestamp()``,
 replicas' own clocks never decide who holds the lease. A term starts with `acquire` (only a
 lapsed or never-held lease is taken; its `epoch` grows by one) and lasts as long as `renew`
 succeeds before ``expires_at``. `fence` checks, inside a transaction that writes, that the term
-still holds the lease and locks the row (``FOR SHARE``) until that transaction ends, so a
-successor's `acquire` waits for it: nothing of an old term is committed after a new term began.
+still holds the lease and takes the lease's advisory lock, shared, until that transaction ends
+(`pg_try_advisory_xact_lock_shared`: it does not wait; held by a successor, the write is
+fenced). A successor's `acquire` of a lapsed lease takes that lock exclusively first, so it
+waits for the writes in flight: nothing of an old term is committed after a new term began. An
+advisory lock rather than a lock on the row: the arbiter's writes then change nothing of the
+row (a share lock on it is written to the row, and two at once make a multixact) and hold up
+neither the renewals nor each other, and a standby's `acquire` of a live lease locks nothing.
 """
 
 from __future__ import annotations
@@ -37,14 +42,18 @@ _RELEASE = text("""
 UPDATE replica_leases SET expires_at = clock_timestamp()
 WHERE name = :name AND holder = :me AND epoch = :epoch
 """)
+_LOCK_SPACE = 1279870548  # the first key of the leases' advisory locks ("LIFT"); the second:
+# hashtext(name)
+_TAKE_OVER = text(f"SELECT pg_advisory_xact_lock({_LOCK_SPACE}, hashtext(:name))")
+_LIVE = text("SELECT expires_at > clock_timestamp() FROM replica_leases WHERE name = :name")
 _CURRENT = text("""
 SELECT holder, url, epoch, expires_at, expires_at > clock_timestamp() AS live
 FROM replica_leases WHERE name = :name
 """)
-_FENCE = text("""
+_FENCE = text(f"""
 SELECT 1 FROM replica_leases
 WHERE name = :name AND holder = :me AND epoch = :epoch AND expires_at > clock_timestamp()
-FOR SHARE
+AND pg_try_advisory_xact_lock_shared({_LOCK_SPACE}, hashtext(:name))
 """)
 
 
@@ -70,6 +79,9 @@ class Lease:
         """Start a term if the lease is free: its epoch, else None."""
         params = {"name": self.name, "me": self.me, "url": self.url, "ttl": self.ttl_s}
         async with self._engine.begin() as connection:
+            if (await connection.execute(_LIVE, params)).scalar_one_or_none():
+                return None  # held: nothing locked, no write of its holder waits
+            await connection.execute(_TAKE_OVER, params)  # the old term's writes end first
             return (await connection.execute(_ACQUIRE, params)).scalar_one_or_none()
 
     async def renew(self, epoch: int) -> bool:
@@ -94,7 +106,8 @@ class Lease:
 
 class _Fence:
     """`await fence(session)` in a writing transaction: raise `Fenced` unless term `epoch`
-    still holds the lease; else the row stays share-locked until the transaction ends."""
+    still holds the lease; else its advisory lock stays held, shared, until the transaction
+    ends."""
 
     sql = _FENCE.text  # for a statement that writes only while it yields a row
 

@@ -91,7 +91,7 @@ async def test_a_term_that_is_over_cannot_write_and_a_writing_term_delays_its_su
         b = Lease(engine, name="site", me="b", url="http://b", ttl_s=1.0)
         assert await a.acquire() == 1
         async with engine.connect() as connection, AsyncSession(bind=connection) as session:
-            await a.fence(1)(session)  # term 1 holds: the row is share-locked
+            await a.fence(1)(session)  # term 1 holds: its lock is held, shared
             await wait_for(lambda: _expired_by_clock(engine), within_s=5)
             takeover = asyncio.create_task(b.acquire())
             await asyncio.sleep(0.3)
@@ -101,6 +101,26 @@ async def test_a_term_that_is_over_cannot_write_and_a_writing_term_delays_its_su
         async with AsyncSession(bind=engine) as session:
             with pytest.raises(Fenced):
                 await a.fence(1)(session)
+    finally:
+        await engine.dispose()
+
+
+async def test_writes_of_a_live_term_wait_for_no_standby_and_for_each_other(migrated: str) -> None:
+    engine = create_engine(migrated)
+    try:
+        a = Lease(engine, name="site", me="a", url="http://a", ttl_s=30.0)
+        b = Lease(engine, name="site", me="b", url="http://b", ttl_s=30.0)
+        assert await a.acquire() == 1
+        async with contextlib.AsyncExitStack() as stack:
+            for _ in range(2):  # two of term 1's writes in flight at once
+                connection = await stack.enter_async_context(engine.connect())
+                session = await stack.enter_async_context(AsyncSession(bind=connection))
+                await a.fence(1)(session)
+            # a standby trying every renew_s neither waits for them nor holds them up
+            assert await asyncio.wait_for(b.acquire(), 1.0) is None
+            assert await asyncio.wait_for(a.renew(1), 1.0)
+            row = await connection.execute(text("SELECT xmax::text FROM replica_leases"))
+            assert row.scalar_one() == "0"  # the row is not locked by the writes
     finally:
         await engine.dispose()
 
