@@ -311,8 +311,7 @@ class Engine:
                         if queue is not None:
                             queue.put_nowait(effect)
                         cars[effect.elevator_id] = None
-            # wakes the saver if a model changed (only in a step that changes its car)
-            self._models.note({c: self.dispatcher.cars[c] for c in cars})
+            self._models.note({c: self.dispatcher.cars[c] for c in cars})  # (`ModelSaver`)
             views = [self._snapshot(car_id) for car_id in cars]
             receipt = self.outbox.add(changed)
         for view in views:
