@@ -1,5 +1,6 @@
 """`bench/broker_load.py` runs as its table says: a small fleet, through a zenoh router, to
-two replicas on PostgreSQL and Redis (the real processes; a few seconds of load)."""
+two replicas on PostgreSQL and Redis (the real processes; a few seconds of load: 8 s measured,
+in which the 4 cars send 6-7 changed door states; in 4 s it was 0-2, and CI once saw none)."""
 
 from __future__ import annotations
 
@@ -15,7 +16,7 @@ async def test_a_small_fleet_through_a_router_to_two_replicas(
 ) -> None:
     options = broker_load.parse([
         "--robots", "40", "--cars", "4", "--floors", "4", "--sessions", "2",
-        "--heartbeat-s", "0.5", "--warmup", "2", "--duration", "4",
+        "--heartbeat-s", "0.5", "--warmup", "2", "--duration", "8",
         "--replicas", "2", "--router",
     ])  # fmt: skip
     switch = sys.getswitchinterval()
