@@ -1,9 +1,10 @@
 """Benchmark: a fleet of 1,000 robots and 100 cars against the real broker process.
 
 A generated tower (`--cars` cars, each serving `--floors` floors, with floor and door
-feedback; two robots per car) is emulated in this process, each car's button device on its own
-loopback TCP port; the broker (`elevator-broker serve`, its own process, on PostgreSQL by
-default) drives them. This process also runs the robots, as a fleet's robots would:
+feedback; two robots per car) is emulated in a process of its own (`bench.car_process`), each
+car's button device on its own loopback TCP port; the broker (`elevator-broker serve`, its own
+process, on PostgreSQL by default) drives them. This process runs the robots, as a fleet's
+robots would:
 
 - every robot heartbeats every `--heartbeat-s` seconds (jittered) over zenoh, the whole run;
 - rides start as a Poisson process (`--ride-rate` per second, random floors, the robot already
@@ -23,11 +24,14 @@ as a robot in its own process would see it, with this process's switch interval 
 `--switch-interval-ms` so that the thread waits less for the interpreter's lock;
 `zenoh_loop_p99_ms` adds how late the one event loop of this process's thousand robots was
 to take the reply), and of every REST request;
-the event latency, from the moment an emulated device sends a changed state (`EVENT` on its
-TCP link) to the moment a robot's session receives the broker's `elevators/<id>` publication
-showing it (`event_p99_ms`); queries per second; the broker's CPU (share of one core) and
-memory (peak RSS) from /proc. The load runs `--duration` seconds after
-a warm-up. The last line is key=value pairs.
+the event latency, from the moment an emulated device sends a changed door state (`EVENT` on
+its TCP link, stamped in the cars' process) to the moment a robot's session receives the
+broker's `elevators/<id>` publication showing it (`event_p99_ms`; both stamps on the machine's
+one monotonic clock); queries per second; each process's CPU (share of one core) and memory
+(peak RSS) from /proc, and the CPU time the hypervisor stole from the machine meanwhile
+(`steal_pct`: on a virtual machine, the figures of a run with much of it are slower for
+reasons outside the broker). The load runs `--duration` seconds after a warm-up. The last line
+is key=value pairs.
 
     python bench/broker_load.py [--robots 1000] [--cars 100] [--duration 60]
         [--database postgresql|sqlite] [--replicas 1] [--router] [--switch-interval-ms 0.5]
@@ -65,9 +69,9 @@ import yaml
 import zenoh
 
 from bench.api_load import free_port, postgres_database, run_cli
-from elevator_adapters.emulator.runner import Emulator
+from bench.car_process import CarProcess, event_latencies
 from robot_agent.link import BrokerError, BrokerLink, LinkError
-from site_model import keys, load_site
+from site_model import keys
 
 ROOT = Path(__file__).resolve().parents[1]
 REDIS_URL = "redis://127.0.0.1:6379/0"
@@ -178,30 +182,15 @@ class StampedSession:
 
 
 class EventClock:
-    """The event latency: when each emulated device sent a changed door state, and when a
-    robot session first received the broker's publication of the car showing it (only changes
-    sent while measuring: the broker published the cars' first states before the robots
-    subscribed)."""
+    """The robots' side of the event latency: each publication of a car that shows a door
+    state new to the robots' sessions, when it first reached one of them (the change's other
+    end is stamped in the cars' process, `bench.car_process`; only receipts while measuring:
+    the broker published the cars' first states before the robots subscribed)."""
 
-    def __init__(self, figures: Figures, measuring: list[bool]) -> None:
-        self.figures, self.measuring = figures, measuring
-        self.sent: dict[str, tuple[str, float]] = {}  # car -> (door, when sent)
-        self.seen: set[tuple[str, float]] = set()
-
-    def watch(self, emulator: Emulator) -> None:
-        for car_id, emulated in emulator.cars.items():
-            device = emulated.device
-            emit = device.emit_event
-
-            def timed_emit(car_id: str = car_id, device: Any = device, emit: Any = emit) -> None:
-                before = device._last_event
-                emit()
-                if device._last_event != before and self.measuring[0]:
-                    door = str(device.sim.car.door)
-                    if self.sent.get(car_id, ("", 0.0))[0] != door:
-                        self.sent[car_id] = (door, time.perf_counter())
-
-            device.emit_event = timed_emit
+    def __init__(self, measuring: list[bool]) -> None:
+        self.measuring = measuring
+        self.doors: dict[str, str] = {}  # car -> the door state last received
+        self.received: list[tuple[str, str, float]] = []
 
     def on_sample(self, loop: asyncio.AbstractEventLoop, sample: zenoh.Sample) -> None:
         at = time.perf_counter()  # on a zenoh thread: stamp first, then hand over
@@ -211,12 +200,10 @@ class EventClock:
     def _received(self, payload: bytes, at: float) -> None:
         view = json.loads(payload)
         car_id, door = view["id"], view["door"]
-        sent = self.sent.get(car_id)
-        if sent is None or sent[0] != door or (car_id, sent[1]) in self.seen:
-            return
-        self.seen.add((car_id, sent[1]))
-        if self.measuring[0]:
-            self.figures.event_ms.append((at - sent[1]) * 1000)
+        if self.doors.get(car_id) != door:  # the first of the sessions' copies
+            self.doors[car_id] = door
+            if self.measuring[0]:
+                self.received.append((car_id, door, at))
 
 
 async def robot_rides(
@@ -276,6 +263,14 @@ async def heartbeats(robot: Timed, period_s: float, stop: asyncio.Event) -> None
         with contextlib.suppress(LinkError):
             await robot.call("heartbeat", robot.link.heartbeat())
         await asyncio.sleep(period_s)
+
+
+def machine_ticks() -> tuple[int, int]:
+    """The machine's CPU time since boot, in ticks: (all of it, stolen by the hypervisor) from
+    /proc/stat. On a virtual machine the steal is time the host gave another guest: latency
+    figures of a run with much of it are slower for reasons outside the broker."""
+    fields = [int(f) for f in Path("/proc/stat").read_text().split("\n", 1)[0].split()[1:9]]
+    return sum(fields), fields[7]
 
 
 class ProcStat:
@@ -451,103 +446,121 @@ async def measure(options: argparse.Namespace) -> dict[str, Any]:
     folder = Path(tempfile.mkdtemp(prefix="bench-broker-load-"))
     template = folder / "template.yaml"
     template.write_text(yaml.safe_dump(tower(options.cars, options.floors)))
-    emulator = Emulator(load_site(template), bind_port_override=0, seed=options.seed)
     figures, measuring = Figures(), [False]
-    clock = EventClock(figures, measuring)
-    async with emulator:
-        clock.watch(emulator)
-        site_file = folder / "site.yaml"
-        bound = tower(options.cars, options.floors)
-        for spec in bound["elevators"]:
-            spec["adapter"]["port"] = emulator.port(spec["id"])
-        site_file.write_text(yaml.safe_dump(bound))
-        database: contextlib.AbstractAsyncContextManager[str] = (
-            postgres_database(options.postgres_admin)
-            if options.database == "postgresql"
-            else contextlib.nullcontext(f"sqlite+aiosqlite:///{folder}/broker.db")
-        )
-        async with database as database_url, brokers(
-            site_file, database_url, options.replicas, folder, router=options.router
-        ) as (
-            processes, urls, endpoint, admin,
-        ):  # fmt: skip
-            fleet = await register(urls[0], admin, options.robots)
-            zenoh_fleet, rest_fleet = fleet[: options.robots // 2], fleet[options.robots // 2 :]
-            config = zenoh.Config.from_json5(json.dumps({
-                "mode": "client", "connect": {"endpoints": [endpoint]},
-                "scouting": {"multicast": {"enabled": False}},
-            }))  # fmt: skip
-            sessions = [
-                await asyncio.to_thread(zenoh.open, config) for _ in range(options.sessions)
-            ]
-            stamped = [StampedSession(s, figures, measuring) for s in sessions]
-            loop = asyncio.get_running_loop()
-            subscribers = [
-                s.declare_subscriber(
-                    keys.elevator_key(SITE_NAME, "*"), lambda x: clock.on_sample(loop, x)
+    clock = EventClock(measuring)
+    with (folder / "cars.log").open("w") as cars_log:
+        cars = CarProcess(template, options.seed, cars_log)
+        async with cars:
+            usage = await run_fleet(options, folder, cars, figures, measuring, clock, rng)
+            sent = await cars.stop()
+    figures.event_ms = event_latencies(sent, clock.received)
+    return report(options, figures, usage)
+
+
+async def run_fleet(
+    options: argparse.Namespace, folder: Path, cars: CarProcess, figures: Figures,
+    measuring: list[bool], clock: EventClock, rng: random.Random,
+) -> Usage:  # fmt: skip
+    """The brokers on the cars' site and the fleet's load on them, measured."""
+    site_file = folder / "site.yaml"
+    bound = tower(options.cars, options.floors)
+    for spec in bound["elevators"]:
+        spec["adapter"]["port"] = cars.ports[spec["id"]]
+    site_file.write_text(yaml.safe_dump(bound))
+    database: contextlib.AbstractAsyncContextManager[str] = (
+        postgres_database(options.postgres_admin)
+        if options.database == "postgresql"
+        else contextlib.nullcontext(f"sqlite+aiosqlite:///{folder}/broker.db")
+    )
+    async with database as database_url, brokers(
+        site_file, database_url, options.replicas, folder, router=options.router
+    ) as (
+        processes, urls, endpoint, admin,
+    ):  # fmt: skip
+        fleet = await register(urls[0], admin, options.robots)
+        zenoh_fleet, rest_fleet = fleet[: options.robots // 2], fleet[options.robots // 2 :]
+        config = zenoh.Config.from_json5(json.dumps({
+            "mode": "client", "connect": {"endpoints": [endpoint]},
+            "scouting": {"multicast": {"enabled": False}},
+        }))  # fmt: skip
+        sessions = [await asyncio.to_thread(zenoh.open, config) for _ in range(options.sessions)]
+        stamped = [StampedSession(s, figures, measuring) for s in sessions]
+        loop = asyncio.get_running_loop()
+        subscribers = [
+            s.declare_subscriber(
+                keys.elevator_key(SITE_NAME, "*"), lambda x: clock.on_sample(loop, x)
+            )
+            for s in sessions
+        ]
+        robots = [
+            Timed(BrokerLink(stamped[i % len(stamped)], SITE_NAME, token, robot_id, 10.0),
+                  figures, measuring)
+            for i, (robot_id, token) in enumerate(fleet)
+        ]  # fmt: skip
+        stop = asyncio.Event()
+        floors = [str(f) for f in range(options.floors)]
+        background = [asyncio.create_task(heartbeats(r, options.heartbeat_s, stop)) for r in robots]
+        riders = robots[: len(zenoh_fleet)]
+        rides: set[asyncio.Task[None]] = set()
+
+        async def start_rides() -> None:
+            idle = list(riders)
+            while not stop.is_set():
+                await asyncio.sleep(rng.expovariate(options.ride_rate))
+                if not idle or stop.is_set():  # none after the load (the brokers stop)
+                    continue
+                robot = idle.pop(rng.randrange(len(idle)))
+                task = asyncio.create_task(robot_rides(robot, floors, rng, stop, figures))
+                rides.add(task)
+                task.add_done_callback(
+                    lambda t, robot=robot: (rides.discard(t), idle.append(robot))
                 )
-                for s in sessions
-            ]
-            robots = [
-                Timed(BrokerLink(stamped[i % len(stamped)], SITE_NAME, token, robot_id, 10.0),
-                      figures, measuring)
-                for i, (robot_id, token) in enumerate(fleet)
-            ]  # fmt: skip
-            stop = asyncio.Event()
-            floors = [str(f) for f in range(options.floors)]
-            background = [
-                asyncio.create_task(heartbeats(r, options.heartbeat_s, stop)) for r in robots
-            ]
-            riders = robots[: len(zenoh_fleet)]
-            rides: set[asyncio.Task[None]] = set()
 
-            async def start_rides() -> None:
-                idle = list(riders)
-                while not stop.is_set():
-                    await asyncio.sleep(rng.expovariate(options.ride_rate))
-                    if not idle or stop.is_set():  # none after the load (the brokers stop)
-                        continue
-                    robot = idle.pop(rng.randrange(len(idle)))
-                    task = asyncio.create_task(robot_rides(robot, floors, rng, stop, figures))
-                    rides.add(task)
-                    task.add_done_callback(
-                        lambda t, robot=robot: (rides.discard(t), idle.append(robot))
-                    )
-
-            background.append(asyncio.create_task(start_rides()))
-            background.append(asyncio.create_task(loop_lag(figures, measuring, stop)))
-            gc.collect()
-            gc.freeze()  # as `serve` does: the set-up out of the collector's full scans
-            background.append(asyncio.create_task(rest_rides(
-                urls[-1], rest_fleet, options.ride_rate, stop, figures, measuring, rng, floors,
-            )))  # fmt: skip
-            stats = [ProcStat(p.pid) for p in processes] + [ProcStat(os.getpid())]
-            await asyncio.sleep(options.warmup)
-            measuring[0] = True
-            cpu0, start = [s.cpu_s() for s in stats], time.perf_counter()
-            await asyncio.sleep(options.duration)
-            measuring[0] = False
-            wall = time.perf_counter() - start
-            cpu = [(s.cpu_s() - c) / wall for s, c in zip(stats, cpu0, strict=True)]
-            rss = [s.peak_rss_mb() for s in stats]
-            own_cpu, cpu, rss = cpu.pop(), cpu, rss[:-1]
-            stop.set()
-            await asyncio.gather(*background, *rides, return_exceptions=True)
-            for subscriber in subscribers:
-                subscriber.undeclare()
-            for session in sessions:
-                session.close()
-    return report(options, figures, wall, cpu, rss, own_cpu)
+        background.append(asyncio.create_task(start_rides()))
+        background.append(asyncio.create_task(loop_lag(figures, measuring, stop)))
+        gc.collect()
+        gc.freeze()  # as `serve` does: the set-up out of the collector's full scans
+        background.append(asyncio.create_task(rest_rides(
+            urls[-1], rest_fleet, options.ride_rate, stop, figures, measuring, rng, floors,
+        )))  # fmt: skip
+        stats = [ProcStat(p.pid) for p in processes] + [ProcStat(cars.pid), ProcStat(os.getpid())]
+        await asyncio.sleep(options.warmup)
+        await cars.measure(True)
+        measuring[0] = True
+        cpu0, start, ticks0 = [s.cpu_s() for s in stats], time.perf_counter(), machine_ticks()
+        await asyncio.sleep(options.duration)
+        measuring[0] = False
+        await cars.measure(False)
+        wall = time.perf_counter() - start
+        cpu = [(s.cpu_s() - c) / wall for s, c in zip(stats, cpu0, strict=True)]
+        rss = [s.peak_rss_mb() for s in stats]
+        (total, stolen), (total0, stolen0) = machine_ticks(), ticks0
+        steal = (stolen - stolen0) / max(1, total - total0)
+        stop.set()
+        await asyncio.gather(*background, *rides, return_exceptions=True)
+        for subscriber in subscribers:
+            subscriber.undeclare()
+        for session in sessions:
+            session.close()
+    return Usage(wall, cpu[:-2], rss[:-2], cpu[-2], rss[-2], cpu[-1], steal)
 
 
-def report(
-    options: argparse.Namespace,
-    figures: Figures,
-    wall: float,
-    cpu: list[float],
-    rss: list[float],
-    own_cpu: float,
-) -> dict[str, Any]:
+@dataclass(frozen=True)
+class Usage:
+    """Seconds measured; the brokers' (and the router's) CPU, a share of one core, and peak
+    RSS in MB; the emulated cars' process's; this process's CPU; the machine's CPU steal."""
+
+    wall: float
+    cpu: list[float]
+    rss: list[float]
+    cars_cpu: float
+    cars_rss: float
+    own_cpu: float
+    steal: float  # the share of the machine's CPU time the hypervisor took (`machine_ticks`)
+
+
+def report(options: argparse.Namespace, figures: Figures, usage: Usage) -> dict[str, Any]:
+    wall, cpu, rss = usage.wall, usage.cpu, usage.rss
     print(
         f"\n### {options.robots} robots ({options.robots // 2} over zenoh on "
         f"{options.sessions} sessions, {options.robots - options.robots // 2} over REST), "
@@ -580,10 +593,18 @@ def report(
             name = f"broker {n}" + (" (the arbiter)" if n == 0 and options.replicas > 1 else "")
         print(f"- {name}: CPU {100 * c:.0f} % of one core, peak RSS {r:.0f} MB")
     print(
-        f"- this process (robots and emulated cars): CPU {100 * own_cpu:.0f} % of one core; "
+        f"- the emulated cars (their own process, `bench.car_process`): CPU "
+        f"{100 * usage.cars_cpu:.0f} % of one core, peak RSS {usage.cars_rss:.0f} MB"
+    )
+    print(
+        f"- this process (the robots): CPU {100 * usage.own_cpu:.0f} % of one core; "
         f"its event loop late by p50 {_pct(figures.lag_ms, 0.5):.1f} ms, p99 "
         f"{_pct(figures.lag_ms, 0.99):.1f} ms (in the REST figures and the 'as this "
         "process's loop sees them' row; the zenoh rows are stamped on zenoh's threads)"
+    )
+    print(
+        f"- the machine: {os.cpu_count()} cores, {100 * usage.steal:.1f} % of their time stolen "
+        "by the hypervisor while measuring"
     )
     print("- Open-RMF's lift supervisor: state re-published once a second, polled every 0.5 s")
     queries, looped = figures.wire_all(), figures.zenoh_all()
@@ -606,6 +627,7 @@ def report(
         "client_lag_p99_ms": round(_pct(figures.lag_ms, 0.99), 2),
         "broker_cpu": round(sum(cpu[: options.replicas]), 2),
         "broker_rss_mb": round(max(rss[: options.replicas])),
+        "steal_pct": round(100 * usage.steal, 1),
     }
     print(" ".join(f"{k}={v}" for k, v in summary.items()))
     return summary
