@@ -30,8 +30,9 @@ broker's `elevators/<id>` publication showing it (`event_p99_ms`; both stamps on
 one monotonic clock); queries per second; each process's CPU (share of one core) and memory
 (peak RSS) from /proc, and the CPU time the hypervisor stole from the machine meanwhile
 (`steal_pct`: on a virtual machine, the figures of a run with much of it are slower for
-reasons outside the broker). The load runs `--duration` seconds after a warm-up. The last line
-is key=value pairs.
+reasons outside the broker), and how fast the machine ran a fixed Python loop before the load
+(`reference_ms`: compare runs at a like reference). The load runs `--duration` seconds
+after a warm-up. The last line is key=value pairs.
 
     python bench/broker_load.py [--robots 1000] [--cars 100] [--duration 60]
         [--database postgresql|sqlite] [--replicas 1] [--router] [--switch-interval-ms 0.5]
@@ -56,7 +57,7 @@ import tempfile
 import time
 from collections import defaultdict
 from collections.abc import AsyncIterator
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -273,6 +274,19 @@ def machine_ticks() -> tuple[int, int]:
     return sum(fields), fields[7]
 
 
+def reference_ms() -> float:
+    """How fast this machine runs Python now: the best of five runs of a fixed loop, before
+    any load. On a shared host it varies within a day, and the broker's figures with it (its
+    CPU for the same load, 0.27 to 0.45 of a core on 2026-12-23): compare runs at a like
+    reference."""
+    best = float("inf")
+    for _ in range(5):
+        start = time.perf_counter()
+        sum(i * i for i in range(300_000))
+        best = min(best, time.perf_counter() - start)
+    return best * 1000
+
+
 class ProcStat:
     """A process's CPU time and peak resident memory, from /proc."""
 
@@ -448,13 +462,14 @@ async def measure(options: argparse.Namespace) -> dict[str, Any]:
     template.write_text(yaml.safe_dump(tower(options.cars, options.floors)))
     figures, measuring = Figures(), [False]
     clock = EventClock(measuring)
+    reference = reference_ms()
     with (folder / "cars.log").open("w") as cars_log:
         cars = CarProcess(template, options.seed, cars_log)
         async with cars:
             usage = await run_fleet(options, folder, cars, figures, measuring, clock, rng)
             sent = await cars.stop()
     figures.event_ms = event_latencies(sent, clock.received)
-    return report(options, figures, usage)
+    return report(options, figures, replace(usage, reference_ms=reference))
 
 
 async def run_fleet(
@@ -557,6 +572,7 @@ class Usage:
     cars_rss: float
     own_cpu: float
     steal: float  # the share of the machine's CPU time the hypervisor took (`machine_ticks`)
+    reference_ms: float = float("nan")  # `reference_ms`, before the load
 
 
 def report(options: argparse.Namespace, figures: Figures, usage: Usage) -> dict[str, Any]:
@@ -604,7 +620,8 @@ def report(options: argparse.Namespace, figures: Figures, usage: Usage) -> dict[
     )
     print(
         f"- the machine: {os.cpu_count()} cores, {100 * usage.steal:.1f} % of their time stolen "
-        "by the hypervisor while measuring"
+        f"by the hypervisor while measuring; its Python reference loop {usage.reference_ms:.1f} "
+        "ms before the load (compare runs at a like reference)"
     )
     print("- Open-RMF's lift supervisor: state re-published once a second, polled every 0.5 s")
     queries, looped = figures.wire_all(), figures.zenoh_all()
@@ -628,6 +645,7 @@ def report(options: argparse.Namespace, figures: Figures, usage: Usage) -> dict[
         "broker_cpu": round(sum(cpu[: options.replicas]), 2),
         "broker_rss_mb": round(max(rss[: options.replicas])),
         "steal_pct": round(100 * usage.steal, 1),
+        "reference_ms": round(usage.reference_ms, 1),
     }
     print(" ".join(f"{k}={v}" for k, v in summary.items()))
     return summary

@@ -29,5 +29,7 @@ async def test_a_small_fleet_through_a_router_to_two_replicas(
     # 20 robots over zenoh beating twice a second: every heartbeat measured is answered
     assert summary["requests_per_s"] >= 30, out
     assert summary["zenoh_p99_ms"] > 0 and summary["event_p99_ms"] > 0, out
+    assert summary["reference_ms"] > 0 and 0 <= summary["steal_pct"] <= 100
+    assert "- the emulated cars (their own process" in out
     assert "- broker 0 (the arbiter): CPU" in out and "- zenoh router" in out
     assert out.rstrip().splitlines()[-1].startswith("robots=40 cars=4 replicas=2 ")
