@@ -304,7 +304,7 @@ class Agent:
                 raise GaveUp(f"no car in {b.car_wait_s:g} s")
         elif phase is proc.Phase.entering:
             if ride.pending is not None and waiting > b.door_wait_s:
-                raise GaveUp(f"door not seen open in {b.door_wait_s:g} s")
+                raise GaveUp(f"door not seen open in {b.door_wait_s:g} s ({self._sight(ride)})")
             if ride.drive is not None and in_phase > b.transfer_s:
                 await cancel_and_wait(ride.drive)
                 ride.drive = None
@@ -319,6 +319,14 @@ class Agent:
             await self._alert(ride, "exiting", f"not out of the car after {b.transfer_s:g} s")
         elif phase is proc.Phase.out and in_phase > b.done_wait_s:
             ride.procedure = proc.RideProcedure(proc.Phase.over)
+
+    def _sight(self, ride: _Ride) -> str:
+        """What the robot sees of its ride's door and where it stands (a give-up's reason)."""
+        sight = self.body.door(car := ride.view.elevator_id or "")
+        read = "none in view" if sight is None else "open" if sight.open else {
+            True: "two thirds open", False: "closed", None: "partly open"}[sight.ajar]  # fmt: skip
+        return f"{car or 'no car'}: the door {read}, at {self.body.at_waypoint}; the broker \
+says {ride.view.instruction!r}, ride {ride.view.state}"
 
     async def _over(self, ride: _Ride) -> RideOutcome:
         reason = ""
