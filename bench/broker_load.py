@@ -57,7 +57,7 @@ import tempfile
 import time
 from collections import defaultdict
 from collections.abc import AsyncIterator
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -462,14 +462,13 @@ async def measure(options: argparse.Namespace) -> dict[str, Any]:
     template.write_text(yaml.safe_dump(tower(options.cars, options.floors)))
     figures, measuring = Figures(), [False]
     clock = EventClock(measuring)
-    reference = reference_ms()
     with (folder / "cars.log").open("w") as cars_log:
         cars = CarProcess(template, options.seed, cars_log)
         async with cars:
             usage = await run_fleet(options, folder, cars, figures, measuring, clock, rng)
             sent = await cars.stop()
     figures.event_ms = event_latencies(sent, clock.received)
-    return report(options, figures, replace(usage, reference_ms=reference))
+    return report(options, figures, usage)
 
 
 async def run_fleet(
@@ -477,6 +476,7 @@ async def run_fleet(
     measuring: list[bool], clock: EventClock, rng: random.Random,
 ) -> Usage:  # fmt: skip
     """The brokers on the cars' site and the fleet's load on them, measured."""
+    reference = reference_ms()  # before any load of this run
     site_file = folder / "site.yaml"
     bound = tower(options.cars, options.floors)
     for spec in bound["elevators"]:
@@ -557,7 +557,7 @@ async def run_fleet(
             subscriber.undeclare()
         for session in sessions:
             session.close()
-    return Usage(wall, cpu[:-2], rss[:-2], cpu[-2], rss[-2], cpu[-1], steal)
+    return Usage(wall, cpu[:-2], rss[:-2], cpu[-2], rss[-2], cpu[-1], steal, reference)
 
 
 @dataclass(frozen=True)
@@ -572,7 +572,7 @@ class Usage:
     cars_rss: float
     own_cpu: float
     steal: float  # the share of the machine's CPU time the hypervisor took (`machine_ticks`)
-    reference_ms: float = float("nan")  # `reference_ms`, before the load
+    reference_ms: float  # `reference_ms`, before the load
 
 
 def report(options: argparse.Namespace, figures: Figures, usage: Usage) -> dict[str, Any]:
