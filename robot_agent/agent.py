@@ -326,7 +326,7 @@ class Agent:
         read = "none in view" if sight is None else "open" if sight.open else {
             True: "two thirds open", False: "closed", None: "partly open"}[sight.ajar]  # fmt: skip
         return f"{car or 'no car'}: the door {read}, at {self.body.at_waypoint}; the broker \
-says {ride.view.instruction!r}, ride {ride.view.state}"
+says '{ride.view.instruction}', ride {ride.view.state}"
 
     async def _over(self, ride: _Ride) -> RideOutcome:
         reason = ""

@@ -12,13 +12,14 @@ import pytest
 
 from robot_agent import procedure as proc
 from robot_agent.agent import Agent, Bounds, GaveUp, _Ride
+from robot_agent.procedure import Instruction
 
 
 @dataclass
 class View:
     id: str = "ride-1"
     state: str = "boarding"
-    instruction: str = "enter"
+    instruction: str = Instruction.enter  # the link's views carry the enum
     elevator_id: str | None = "E1"
     destination: str = "2"
     target: str | None = None
@@ -54,7 +55,7 @@ def entering(view: View) -> _Ride:
          "E1: the door partly open, at E1_out; the broker says 'enter', ride boarding"),
         (None, "E2_out", View(),
          "E1: the door none in view, at E2_out; the broker says 'enter', ride boarding"),
-        (None, None, View(elevator_id=None, instruction="wait_at_hall", state="queued"),
+        (None, None, View(elevator_id=None, instruction=Instruction.wait_at_hall, state="queued"),
          "no car: the door none in view, at None; the broker says 'wait_at_hall', ride queued"),
     ],
 )  # fmt: skip
