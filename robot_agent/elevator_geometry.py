@@ -8,8 +8,13 @@ degrees (the robot's right when it faces the door). The sliding door opens from 
 (``-lateral``) jamb and its panel retracts to the right.
 
 Three detection rectangles split the door span in thirds (left, middle, right) and straddle
-the door plane; the occupancy area is the car shrunk by a margin from its walls. The door zone
-spans the whole door: a robot may leave its points out of ICP (`robot_agent.icp.localise`).
+the door plane, reaching 0.12 m into the hall (the robot's pose error, and a hall door in
+front of the car's) and 0.06 m into the car (its door's panel): no deeper, as people standing
+in the car, behind an open door, must not read as a door panel (a person at the car's front
+wall is 0.1 m in from the plane; with 0.12 m, three people made an open door read two thirds
+open). The occupancy area is the car shrunk by a margin from its walls. The door zone spans
+the whole door, as deep as the rectangles: a robot may leave its points out of ICP
+(`robot_agent.icp.localise`).
 """
 
 from __future__ import annotations
@@ -93,11 +98,14 @@ def elevator_geometry(
     elevator: ElevatorSpec,
     floor: FloorSpec,
     *,
-    rectangle_depth_m: float = 0.24,
+    hall_depth_m: float = 0.12,
+    car_depth_in_m: float = 0.06,
     jamb_inset_m: float = 0.04,
     car_margin_m: float = 0.12,
 ) -> ElevatorGeometry:
-    """Derive door, detection rectangles and car of `elevator` on `floor` from its waypoints."""
+    """Derive door, detection rectangles and car of `elevator` on `floor` from its waypoints;
+    the rectangles reach `hall_depth_m` from the door plane into the hall, `car_depth_in_m`
+    into the car."""
     try:
         wp_out = floor.waypoints[elevator.outside_waypoint]
         wp_in = floor.waypoints[elevator.inside_waypoint]
@@ -119,8 +127,10 @@ def elevator_geometry(
     third = width / 3
     lows = np.array([-width / 2 + jamb_inset_m, -width / 2 + third, -width / 2 + 2 * third])
     highs = np.array([-width / 2 + third, -width / 2 + 2 * third, width / 2 - jamb_inset_m])
-    rect_centres = door_centre + np.outer((lows + highs) / 2, lateral)
-    rect_halves = np.column_stack(((highs - lows) / 2, np.full(3, rectangle_depth_m / 2)))
+    half_depth = (hall_depth_m + car_depth_in_m) / 2
+    band_centre = door_centre + u * (car_depth_in_m - hall_depth_m) / 2  # of the depth band
+    rect_centres = band_centre + np.outer((lows + highs) / 2, lateral)
+    rect_halves = np.column_stack(((highs - lows) / 2, np.full(3, half_depth)))
     car_half = np.array([[elevator.car_width_m / 2, depth / 2]])
     return ElevatorGeometry(
         elevator_id=elevator.id,
@@ -133,7 +143,5 @@ def elevator_geometry(
         door_rectangles=Rectangles(rect_centres, axes, rect_halves),
         car=Rectangles(inside[None, :], axes, car_half),
         occupancy_area=Rectangles(inside[None, :], axes, car_half - car_margin_m),
-        door_zone=Rectangles(
-            door_centre[None, :], axes, np.array([[width / 2, rectangle_depth_m / 2]])
-        ),
+        door_zone=Rectangles(band_centre[None, :], axes, np.array([[width / 2, half_depth]])),
     )

@@ -48,7 +48,8 @@ def test_rectangles_follow_the_waypoint_convention(scene: FloorScene) -> None:
     np.testing.assert_allclose(e1.u, [0.0, 1.0])
     corners = e1.door_rectangles.corners()
     assert corners[:, :, 0].min() > 15.55 and corners[:, :, 0].max() < 16.45  # inside the jambs
-    assert np.all(np.abs(corners[:, :, 1] - 3.05) <= 0.12 + 1e-9)  # straddle the door plane
+    depth = corners[:, :, 1] - 3.05  # straddle the door plane: 0.12 m out, 0.06 m in
+    np.testing.assert_allclose([depth.min(), depth.max()], [-0.12, 0.06])
     np.testing.assert_allclose(e1.car.corners()[0].min(axis=0), [15.3, 3.05])
     np.testing.assert_allclose(e1.car.corners()[0].max(axis=0), [16.7, 4.45])
     assert scene.elevator("E2").door_centre[0] == pytest.approx(13.0)
@@ -133,6 +134,29 @@ def test_a_stray_point_does_not_close_an_open_door(scene: FloorScene) -> None:
     points = scan_in_map(scene, 1.0, np.random.default_rng(3))
     stray = np.vstack((points, e1.door_rectangles.centres[1]))
     assert read_door(stray, e1).state is DoorState.OPEN
+
+
+def test_people_standing_in_the_car_do_not_close_its_open_door(scene: FloorScene) -> None:
+    """Seven people in a car (where the simulated robots see them: 0.3 m from the door plane,
+    at the jambs and further in) leave an open door open, and the car crowded; with a pose
+    error too. Rectangles reaching 0.12 m into the car read it two thirds open or opening on
+    every scan (a demo's robot then gave its ride up at the door)."""
+    e1 = scene.elevator("E1")
+    lateral = np.array([e1.u[1], -e1.u[0]])
+    spots = ((1, -1), (1, 1), (-1, -1), (-1, 1), (1, 0), (0, -1), (0, 1))
+    people = np.array([[*(e1.inside + e1.u * s * 0.4 + lateral * t * 0.45), 0.2] for s, t in spots])
+    rng = np.random.default_rng(7)
+    for believed in (WP_E1, WP_E1 + np.array([-0.03, 0.03, -np.deg2rad(0.5)])):
+        for _ in range(20):
+            ranges = simulate_scan(
+                scene.world, WP_E1, UTM_30LX, door_fractions={"E1": 1.0}, people=people, rng=rng
+            )
+            points = transform_points(believed, points_in_sensor(ranges, UTM_30LX))
+            door = read_door(points, e1).state
+            assert door is DoorState.OPEN
+            assert car_occupancy(points, e1, door).occupancy is CarOccupancy.CROWDED
+    closed = scan_in_map(scene, 0.0, rng, people=people)
+    assert read_door(closed, e1).state is DoorState.CLOSED
 
 
 def test_occupancy_clear_crowded_and_unknown(scene: FloorScene) -> None:
