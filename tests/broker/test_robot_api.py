@@ -160,6 +160,36 @@ async def test_wildcard_and_foreign_keys_are_refused(broker, session) -> None:
     assert not ok and error["code"] == "invalid_request"  # a pattern is not a ride id
 
 
+async def test_a_burst_of_queries_is_answered_once_each_and_every_query_ends(
+    broker, session
+) -> None:
+    """300 queries sent before the first reply is read (many arrive while the broker's loop
+    drains the ones before): each gets its own reply, and each query ends (its iteration
+    stops at the broker's end of query, long before zenoh's 60 s timeout)."""
+    tokens = [await make_token(broker.database_url, robot=f"amr-{n}") for n in range(6)]
+    sent = []
+    for i in range(300):
+        robot = i % 6
+        key = f"{P}/robots/amr-{robot}/heartbeat"
+        if i % 50 == 7:  # a refusal among them: another robot's heartbeat
+            key = f"{P}/robots/amr-{(robot + 1) % 6}/heartbeat"
+        handler = session.get(key, attachment=tokens[robot].encode(), timeout=60.0)
+        sent.append((key, handler))
+
+    def replies() -> list[list[zenoh.Reply]]:
+        return [list(handler) for _, handler in sent]
+
+    answered = await asyncio.wait_for(asyncio.to_thread(replies), timeout=30)
+    for (key, _), got in zip(sent, answered, strict=True):
+        assert len(got) == 1, (key, got)
+        robot = key.split("/")[-2]
+        if got[0].ok is not None:
+            assert json.loads(got[0].ok.payload.to_bytes())["robot_id"] == robot
+        else:
+            assert json.loads(got[0].err.payload.to_bytes())["code"] == "forbidden"
+    assert sum(got[0].ok is None for got in answered) == 6
+
+
 def test_serve_with_the_zenoh_port_taken_stops_with_one_line(
     empty_database_url, tmp_path, capsys, monkeypatch
 ) -> None:
