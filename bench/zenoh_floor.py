@@ -22,9 +22,7 @@ import asyncio
 import json
 import os
 import random
-import subprocess
 import sys
-import time
 from pathlib import Path
 from typing import Any
 
@@ -34,13 +32,12 @@ if __package__ in (None, ""):  # run as a script: python bench/zenoh_floor.py
 import zenoh
 
 from bench.api_load import free_port
-from bench.broker_load import SITE_NAME, Figures, ProcStat, StampedSession, _pct
+from bench.broker_load import ROOT, SITE_NAME, Figures, ProcStat, StampedSession, _pct
 from site_model import keys
 
 REPLY = json.dumps(
     {"robot_id": "amr-0000", "lease_expires_at": "2026-12-23T00:00:00.000000Z", "active_ride": None}
 ).encode()
-ROOT = Path(__file__).resolve().parents[1]
 MODES = {"thread": "zenoh thread", "loop": "asyncio loop"}
 
 
@@ -59,12 +56,12 @@ def serve(endpoint: str, mode: str) -> None:
         query.drop()
 
     prefix = f"{keys.api_prefix(SITE_NAME)}/**"
+    loop = asyncio.new_event_loop()
     if mode == "thread":
         session.declare_queryable(prefix, answer)
-        while True:
-            time.sleep(3600)
-    loop = asyncio.new_event_loop()
-    session.declare_queryable(prefix, lambda query: loop.call_soon_threadsafe(answer, query))
+    else:
+        session.declare_queryable(prefix, lambda query: loop.call_soon_threadsafe(answer, query))
+    print("ready", flush=True)  # the robots may connect
     loop.run_forever()
 
 
@@ -118,16 +115,20 @@ async def measure(options: argparse.Namespace) -> dict[str, Any]:
     rows, summary = [], {"robots": options.robots, "sessions": options.sessions}
     for mode, label in MODES.items():
         endpoint = f"tcp/127.0.0.1:{free_port()}"
-        server = subprocess.Popen(  # noqa: ASYNC220  (started once, before any load)
-            [sys.executable, "-m", "bench.zenoh_floor", "--serve", endpoint, "--mode", mode],
-            cwd=ROOT,
-        )
+        server = await asyncio.create_subprocess_exec(
+            sys.executable, "-m", "bench.zenoh_floor", "--serve", endpoint, "--mode", mode,
+            cwd=ROOT, stdout=asyncio.subprocess.PIPE,
+        )  # fmt: skip
         try:
-            await asyncio.sleep(1.0)  # listening
+            assert server.stdout is not None
+            async with asyncio.timeout(60):  # its session opened, its queryable declared
+                if await server.stdout.readline() != b"ready\n":
+                    raise RuntimeError(f"the answering process did not start ({label})")
             times, cpu = await robots(options, endpoint)
         finally:
-            server.terminate()
-            server.wait()
+            if server.returncode is None:
+                server.terminate()
+            await server.wait()
         if not times:
             raise RuntimeError(f"no reply measured ({label})")
         p50, p99 = _pct(times, 0.5), _pct(times, 0.99)
