@@ -163,8 +163,8 @@ async def test_wildcard_and_foreign_keys_are_refused(broker, session) -> None:
 async def test_a_burst_of_queries_is_answered_once_each_and_every_query_ends(
     broker, session
 ) -> None:
-    """300 queries sent before the first reply is read (many arrive while the broker's loop
-    drains the ones before): each gets its own reply, and each query ends (its iteration
+    """300 queries sent before the first reply is read (many arrive while the broker answers
+    the ones before): each gets its own reply, and each query ends (its iteration
     stops at the broker's end of query, long before zenoh's 60 s timeout)."""
     tokens = [await make_token(broker.database_url, robot=f"amr-{n}") for n in range(6)]
     sent = []
