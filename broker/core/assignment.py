@@ -35,6 +35,7 @@ from broker.core.planner import (
     completion_times,
     fits,
     insert_ride,
+    stop_times,
 )
 from broker.core.ride import Ride, RideEvent, RideState
 
@@ -124,6 +125,21 @@ def lower_bound(profile: CarProfile, start: str, ride: Ride) -> float:
     return trip(start, ride.origin) + stop + trip(ride.origin, ride.destination) + stop
 
 
+def car_bound(car: Car, ride: Ride) -> float:
+    """`lower_bound` for this car. A car bound for a stop or standing at it (its first stop
+    locked, `context`) makes that stop first in every insertion, so the ride finishes no
+    sooner than `lower_bound` from that stop's floor once the stop is done; less that stop's
+    door cycle when the ride is picked up there (it joins the stop). Of 100 cars with 30 busy,
+    this leaves the busy cars bound for other floors out of the search."""
+    start = start_floor(car)
+    if car.phase is Phase.idle or not car.plan:
+        return lower_bound(car.profile, start, ride)
+    first = car.plan[0]
+    done = stop_times(car.profile, start, car.plan[:1])[0]
+    joins = car.profile.door_cycle_s if ride.origin == first.floor else 0.0
+    return done + lower_bound(car.profile, first.floor, ride) - joins
+
+
 def context(t: Turn, car: Car, aboard: dict[str, float]) -> Context:
     in_plan = {rid: t.rides[rid].footprint_m2 for rid in car.ride_ids() if rid in t.rides}
     start = start_floor(car)
@@ -188,7 +204,7 @@ def assign(t: Turn) -> None:
                 continue
             if car.id in failed and failed[car.id] == context_of(car).version:
                 continue
-            candidates.append((lower_bound(car.profile, start_floor(car), ride), n, car))
+            candidates.append((car_bound(car, ride), n, car))
         # branch and bound: the cars by the least their insertion could cost; a car whose
         # bound exceeds the best cost found cannot win, nor can a later car of the site's
         # order whose bound equals it (ties go to the earlier car). The choice is the one

@@ -158,3 +158,85 @@ def test_branch_and_bound_gives_the_car_a_search_of_every_car_gives(floors, trip
                 expected, best = car.id, found.cost_s
         ride = ask(d, f"r{k}", now=now, trip=(str(a), str(b)))
         assert d.rides[ride.id].elevator_id == expected
+
+
+@settings(max_examples=200, deadline=None, derandomize=True)
+@given(
+    floors=st.lists(st.integers(0, 5), min_size=4, max_size=4),
+    trips=st.lists(st.tuples(st.integers(0, 5), st.integers(0, 5)), min_size=1, max_size=12),
+    probe=st.tuples(st.integers(0, 5), st.integers(0, 5)),
+    gaps=st.lists(st.floats(0.1, 20.0), min_size=12, max_size=12),
+)
+def test_no_insertion_costs_less_than_the_cars_bound(floors, trips, probe, gaps):
+    """Whatever the cars are doing (idle, bound for a stop, standing at one), no insertion of a
+    ride into a car's plan costs less than `car_bound` says: the search may skip a car on it."""
+    from broker.core import assignment
+    from broker.core.planner import Load, insert_ride
+    from broker.core.ride import new_ride
+
+    if probe[0] == probe[1]:
+        return
+    d = make_dispatcher(make_site(cars=4, floors=6), lease_ttl_s=1e4)
+    _at_floors(d, [str(f) for f in floors], now=0.5)
+    now = 1.0
+    for k, ((a, b), gap) in enumerate(zip(trips, gaps, strict=False)):
+        now += gap
+        d.tick(now=now)
+        if a != b:
+            ask(d, f"r{k}", now=now, trip=(str(a), str(b)))
+    ride = new_ride(
+        ride_id="new", robot_id="probe", client_request_id="c", origin=str(probe[0]),
+        destination=str(probe[1]), footprint_m2=0.3, priority=0, at=now, robot_at_hall=True,
+    )  # fmt: skip
+    for car in d.cars.values():
+        aboard = {
+            r.id: r.footprint_m2
+            for r in d.rides.values()
+            if r.state in assignment.ABOARD and r.elevator_id == car.id
+        }
+        in_plan = {rid: d.rides[rid].footprint_m2 for rid in car.ride_ids() if rid in d.rides}
+        found = insert_ride(
+            car.profile, start_floor=assignment.start_floor(car), plan=car.plan,
+            aboard=Load(aboard), footprints={**in_plan, "new": 0.3}, ride_id="new",
+            origin=ride.origin, destination=ride.destination, policy=d.config.policy,
+            delayed=car.delayed, max_delay_s=d.config.max_delay_s,
+            locked=1 if car.phase is not assignment.Phase.idle else 0,
+        )  # fmt: skip
+        if found is not None:
+            assert assignment.car_bound(car, ride) <= found.cost_s + 1e-9, (car.id, car.plan)
+
+
+def test_a_car_bound_for_its_only_stop_is_bounded_by_that_stop_exactly():
+    """a rides from 0 to 5 and the car is bound there: a ride from 3 to 1 can only come after
+    that stop, and appended there it delays nobody, so its cost is the bound itself; the plain
+    bound from where the car is would be far lower and leave the car in every search."""
+    from broker.core import assignment
+    from broker.core.inputs import Observation, Progress
+    from broker.core.planner import Load, insert_ride
+    from broker.core.ride import new_ride
+
+    d = make_dispatcher(make_site(cars=1, floors=6), lease_ttl_s=1e4)
+    a = ask(d, "a", now=1.0, trip=("0", "5"))
+    d.observe(ride_id=a.id, robot_id="a", observation=Observation.door_open, now=2.0)
+    d.progress(ride_id=a.id, robot_id="a", progress=Progress.entered, now=3.0)
+    d.observe(ride_id=a.id, robot_id="a", observation=Observation.door_closed, now=8.0)
+    car = d.cars["C0"]
+    assert [s.floor for s in car.plan] == ["5"] and car.phase is not assignment.Phase.idle
+    for origin, destination in (("3", "1"), ("5", "2")):
+        ride = new_ride(
+            ride_id="new", robot_id="b", client_request_id="c", origin=origin,
+            destination=destination, footprint_m2=0.3, priority=0, at=9.0, robot_at_hall=True,
+        )  # fmt: skip
+        found = insert_ride(
+            car.profile, start_floor=assignment.start_floor(car), plan=car.plan,
+            aboard=Load({a.id: 0.3}), footprints={a.id: 0.3, "new": 0.3}, ride_id="new",
+            origin=origin, destination=destination, policy=d.config.policy,
+            delayed=car.delayed, max_delay_s=d.config.max_delay_s, locked=1,
+        )  # fmt: skip
+        assert found is not None
+        bound = assignment.car_bound(car, ride)
+        assert bound <= found.cost_s + 1e-9
+        plain = assignment.lower_bound(car.profile, assignment.start_floor(car), ride)
+        assert plain < bound
+        if origin == "3":  # after the stop at 5, delaying nobody: the bound is exact
+            assert abs(bound - found.cost_s) < 1e-9
