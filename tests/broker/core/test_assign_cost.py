@@ -115,6 +115,36 @@ def test_of_many_idle_cars_only_the_nearest_are_searched():
     assert d.rides[ride.id].elevator_id == "C7"  # of the two, the first in the site's order
 
 
+def _probe(origin: str, destination: str):
+    """A new ride ("new", 0.3 m²) that is not asked for: only its insertions are computed."""
+    from broker.core.ride import new_ride
+
+    return new_ride(
+        ride_id="new", robot_id="probe", client_request_id="c", origin=origin,
+        destination=destination, footprint_m2=0.3, priority=0, at=0.0, robot_at_hall=True,
+    )  # fmt: skip
+
+
+def _insertion(d, car, origin: str, destination: str):
+    """The cheapest insertion of the probe ride into the car's plan, as `assign` searches it."""
+    from broker.core import assignment
+    from broker.core.planner import Load, insert_ride
+
+    aboard = {
+        r.id: r.footprint_m2
+        for r in d.rides.values()
+        if r.state in assignment.ABOARD and r.elevator_id == car.id
+    }
+    in_plan = {rid: d.rides[rid].footprint_m2 for rid in car.ride_ids() if rid in d.rides}
+    return insert_ride(
+        car.profile, start_floor=assignment.start_floor(car), plan=car.plan,
+        aboard=Load(aboard), footprints={**in_plan, "new": 0.3}, ride_id="new",
+        origin=origin, destination=destination, policy=d.config.policy,
+        delayed=car.delayed, max_delay_s=d.config.max_delay_s,
+        locked=1 if car.phase is not assignment.Phase.idle else 0,
+    )  # fmt: skip
+
+
 @settings(max_examples=60, deadline=None, derandomize=True)
 @given(
     floors=st.lists(st.integers(0, 5), min_size=6, max_size=6),
@@ -123,9 +153,6 @@ def test_of_many_idle_cars_only_the_nearest_are_searched():
 def test_branch_and_bound_gives_the_car_a_search_of_every_car_gives(floors, trips):
     """Before each request, the cheapest insertion over every car (ties to the earlier car)
     is computed by brute force; the dispatcher must give the ride that car."""
-    from broker.core import assignment
-    from broker.core.planner import Load, insert_ride
-
     d = make_dispatcher(make_site(cars=6, floors=6), lease_ttl_s=1e4)
     _at_floors(d, [str(f) for f in floors], now=0.5)
     now = 1.0
@@ -136,24 +163,13 @@ def test_branch_and_bound_gives_the_car_a_search_of_every_car_gives(floors, trip
         d.tick(now=now)  # settle anything pending, so the request's assign handles only it
         if any(r.state is RideState.queued for r in d.rides.values()):
             return  # a ride waits: the next assign considers it first; not this test's case
-        aboard = {c: {} for c in d.cars}
-        for r in d.rides.values():
-            if r.state in assignment.ABOARD and r.elevator_id:
-                aboard[r.elevator_id][r.id] = r.footprint_m2
         expected, best = None, None
         for car in d.cars.values():
             if not car.assignable:
                 continue
-            in_plan = {rid: d.rides[rid].footprint_m2 for rid in car.ride_ids() if rid in d.rides}
-            if len(in_plan) >= d.config.max_plan_rides:
+            if sum(rid in d.rides for rid in car.ride_ids()) >= d.config.max_plan_rides:
                 continue
-            found = insert_ride(
-                car.profile, start_floor=assignment.start_floor(car), plan=car.plan,
-                aboard=Load(aboard[car.id]), footprints={**in_plan, "new": 0.3}, ride_id="new",
-                origin=str(a), destination=str(b), policy=d.config.policy,
-                delayed=car.delayed, max_delay_s=d.config.max_delay_s,
-                locked=1 if car.phase is not assignment.Phase.idle else 0,
-            )  # fmt: skip
+            found = _insertion(d, car, str(a), str(b))
             if found is not None and (best is None or found.cost_s < best):
                 expected, best = car.id, found.cost_s
         ride = ask(d, f"r{k}", now=now, trip=(str(a), str(b)))
@@ -171,8 +187,6 @@ def test_no_insertion_costs_less_than_the_cars_bound(floors, trips, probe, gaps)
     """Whatever the cars are doing (idle, bound for a stop, standing at one), no insertion of a
     ride into a car's plan costs less than `car_bound` says: the search may skip a car on it."""
     from broker.core import assignment
-    from broker.core.planner import Load, insert_ride
-    from broker.core.ride import new_ride
 
     if probe[0] == probe[1]:
         return
@@ -184,24 +198,9 @@ def test_no_insertion_costs_less_than_the_cars_bound(floors, trips, probe, gaps)
         d.tick(now=now)
         if a != b:
             ask(d, f"r{k}", now=now, trip=(str(a), str(b)))
-    ride = new_ride(
-        ride_id="new", robot_id="probe", client_request_id="c", origin=str(probe[0]),
-        destination=str(probe[1]), footprint_m2=0.3, priority=0, at=now, robot_at_hall=True,
-    )  # fmt: skip
+    ride = _probe(str(probe[0]), str(probe[1]))
     for car in d.cars.values():
-        aboard = {
-            r.id: r.footprint_m2
-            for r in d.rides.values()
-            if r.state in assignment.ABOARD and r.elevator_id == car.id
-        }
-        in_plan = {rid: d.rides[rid].footprint_m2 for rid in car.ride_ids() if rid in d.rides}
-        found = insert_ride(
-            car.profile, start_floor=assignment.start_floor(car), plan=car.plan,
-            aboard=Load(aboard), footprints={**in_plan, "new": 0.3}, ride_id="new",
-            origin=ride.origin, destination=ride.destination, policy=d.config.policy,
-            delayed=car.delayed, max_delay_s=d.config.max_delay_s,
-            locked=1 if car.phase is not assignment.Phase.idle else 0,
-        )  # fmt: skip
+        found = _insertion(d, car, ride.origin, ride.destination)
         if found is not None:
             assert assignment.car_bound(car, ride) <= found.cost_s + 1e-9, (car.id, car.plan)
 
@@ -212,8 +211,6 @@ def test_a_car_bound_for_its_only_stop_is_bounded_by_that_stop_exactly():
     bound from where the car is would be far lower and leave the car in every search."""
     from broker.core import assignment
     from broker.core.inputs import Observation, Progress
-    from broker.core.planner import Load, insert_ride
-    from broker.core.ride import new_ride
 
     d = make_dispatcher(make_site(cars=1, floors=6), lease_ttl_s=1e4)
     a = ask(d, "a", now=1.0, trip=("0", "5"))
@@ -223,16 +220,8 @@ def test_a_car_bound_for_its_only_stop_is_bounded_by_that_stop_exactly():
     car = d.cars["C0"]
     assert [s.floor for s in car.plan] == ["5"] and car.phase is not assignment.Phase.idle
     for origin, destination in (("3", "1"), ("5", "2")):
-        ride = new_ride(
-            ride_id="new", robot_id="b", client_request_id="c", origin=origin,
-            destination=destination, footprint_m2=0.3, priority=0, at=9.0, robot_at_hall=True,
-        )  # fmt: skip
-        found = insert_ride(
-            car.profile, start_floor=assignment.start_floor(car), plan=car.plan,
-            aboard=Load({a.id: 0.3}), footprints={a.id: 0.3, "new": 0.3}, ride_id="new",
-            origin=origin, destination=destination, policy=d.config.policy,
-            delayed=car.delayed, max_delay_s=d.config.max_delay_s, locked=1,
-        )  # fmt: skip
+        ride = _probe(origin, destination)
+        found = _insertion(d, car, origin, destination)
         assert found is not None
         bound = assignment.car_bound(car, ride)
         assert bound <= found.cost_s + 1e-9
